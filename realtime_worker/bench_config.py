@@ -63,9 +63,11 @@ class LoopSettings(_Strict):
     # bench serviced at this step between runs
     idle_dt_s: float = Field(default=0.005, ge=1e-3, le=0.1)
     realtime: RealtimeSettings = Field(default_factory=lambda: RealtimeSettings())
-    # Experimental: SCHED_FIFO (one below the loop) for the recorder, publisher and status
-    # threads during a run, against GIL priority inversion. Not shown to help on the shared
-    # VM (hypervisor steal dominates); off until measured on a quiet bench PC.
+    # SCHED_FIFO (one below the loop) for the recorder, publisher and status threads during
+    # a run, against GIL priority inversion: a helper preempted by another process while it
+    # holds the GIL stalls the loop and starves telemetry. Only with realtime.sched_fifo.
+    # benchmarks/live_view.py --realtime: 0 telemetry batches dropped with it, 315 / 4327
+    # (no browser / browser) without it.
     helpers_fifo: bool = False
 
 

@@ -34,6 +34,7 @@ loop:
     gc_freeze: true
     gc_disable: true
     switch_interval_s: 0.005
+  helpers_fifo: true          # recorder, publisher, status threads one FIFO level below the loop
 
 safety:
   dyno_ramp_rad_s2: 600.0     # safe-stop ramp: 6000 rpm to 0 in about 1 s
@@ -59,7 +60,7 @@ recorder:
 telemetry:
   batch_rows: 20              # 50 Hz batches of every 1 kHz sample
   decimation: 1
-  pool_batches: 50            # publisher starved longer than 1 s -> a batch drops (seq gap, counted)
+  pool_batches: 500           # publisher starved longer than 10 s of model time -> a batch drops (seq gap, counted)
 
 zenoh:
   connect: [tcp/127.0.0.1:7447]   # the backend
