@@ -109,8 +109,10 @@ def rerun_executable() -> str:
     return found
 
 
-def blueprint(entities: set[str] | frozenset[str] = frozenset(e.entity for e in PLOTTED)
-              ) -> rrb.Blueprint:
+ALL_ENTITIES = frozenset(p.entity for p in PLOTTED)
+
+
+def blueprint(entities: set[str] | frozenset[str] = ALL_ENTITIES) -> rrb.Blueprint:
     """The live / replay layout: the views that have at least one of `entities`."""
     window = rrb.VisibleTimeRanges(timeline=TIMELINE,
                                    start=rr.TimeRangeBoundary.cursor_relative(seconds=-WINDOW_S),

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import math
 from enum import StrEnum
-from typing import Any, Final, TypeAlias
+from typing import Any, Final, TypeAlias, TypeVar
 
 import msgpack  # type: ignore[import-untyped]
 
 VERSION: Final = 1
 
 ParamValue: TypeAlias = float | int | bool | str
+_E = TypeVar("_E", bound=StrEnum)
 
 
 class ContractError(ValueError):
@@ -75,7 +76,7 @@ class Reader:
             raise self._fail(key, "bool", x)
         return x
 
-    def enum(self, key: str, cls: type[StrEnum]) -> Any:
+    def enum(self, key: str, cls: type[_E]) -> _E:
         x = self.str_(key)
         try:
             return cls(x)
