@@ -54,7 +54,7 @@ class FrontendFiles(StaticFiles):
 
 def _default_link(settings: Settings) -> BenchLink:
     from backend.zenoh_link import ZenohLink  # the only module that imports zenoh
-    from realtime_worker.zenoh_config import ZenohSettings
+    from realtime_worker.io.zenoh_config import ZenohSettings
 
     zs = ZenohSettings.model_validate({"listen": tuple(settings.zenoh_listen),
                                        "connect": tuple(settings.zenoh_connect)})

@@ -2,7 +2,7 @@
 
 Boundary: file access under two folders only (built-ins read-only, uploads in
 `data/cycles/`). Uploads are validated by the model's loader
-(`realtime_worker.cycles_io.load_cycle_csv`, raising `CycleFileError` with (line, message)
+(`realtime_worker.io.cycle_files.load_cycle_csv`, raising `CycleFileError` with (line, message)
 pairs); without that module a strict interim check with the same error shape is used.
 """
 
@@ -74,7 +74,7 @@ def _interim_validate(text: str) -> tuple[list[float], list[float]]:
 def _validate(text: str) -> dict[str, Any]:
     """Run the model's loader on the text; return its statistics."""
     try:
-        from realtime_worker.cycles_io import CycleFileError, cycle_stats, load_cycle_csv
+        from realtime_worker.io.cycle_files import CycleFileError, cycle_stats, load_cycle_csv
     except ImportError:  # the worker package without the cycle loader: strict interim check
         times, speeds = _interim_validate(text)
         return _stats(times, speeds)

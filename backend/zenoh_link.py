@@ -29,7 +29,7 @@ from typing import Any, TypeVar
 import zenoh
 
 from realtime_worker import contract as c
-from realtime_worker.zenoh_config import ZenohSettings, build_config
+from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 
 log = logging.getLogger(__name__)
 

@@ -28,8 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from realtime_worker.config import DEFAULT_VEHICLE, load_vehicle
-from realtime_worker.cycles_io import load_cycle
+from realtime_worker.io.cycle_files import load_cycle
+from realtime_worker.io.vehicle_files import DEFAULT_VEHICLE, load_vehicle
 from realtime_worker.model.simulation import CHANNEL_INDEX, Simulation
 from realtime_worker.recorder import JOURNAL_NAME, MDF_NAME, Recorder, finalise_journal
 from realtime_worker.run_parts import ALL_CHANNELS, N_MODEL

@@ -63,7 +63,7 @@ def _steal_ms() -> float:
 def _subscriber(port: int, seconds: float) -> None:
     """A backend stand-in: ZenohLink listening on ``port``, counting what arrives."""
     from backend.zenoh_link import ZenohLink
-    from realtime_worker.zenoh_config import ZenohSettings
+    from realtime_worker.io.zenoh_config import ZenohSettings
 
     n = {"tel": 0, "status": 0}
     link = ZenohLink(ZenohSettings(listen=(f"tcp/127.0.0.1:{port}",)))

@@ -6,9 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from realtime_worker.config import VehicleConfigError, vehicle_path
-from realtime_worker.cycles_io import CycleFileError
-from realtime_worker.mapfiles import MapFileError
+from realtime_worker.io.cycle_files import CycleFileError
+from realtime_worker.io.map_files import MapFileError
+from realtime_worker.io.vehicle_files import VehicleConfigError, vehicle_path
 from realtime_worker.model.cycles import CycleError
 from realtime_worker.serve import add_parser as add_serve_parser
 

@@ -19,12 +19,12 @@ import yaml  # type: ignore[import-untyped]
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from realtime_worker import contract as c
-from realtime_worker import yaml_unique
 from realtime_worker.bench.config import BenchLinkConfig, CanInterfaceKind
-from realtime_worker.config import PROJECT_ROOT
+from realtime_worker.io import yaml_unique
+from realtime_worker.io.vehicle_files import PROJECT_ROOT
+from realtime_worker.io.zenoh_config import ZenohSettings
 from realtime_worker.limits import LimitConfig
 from realtime_worker.loop import RealtimeConfig
-from realtime_worker.zenoh_config import ZenohSettings
 
 
 class BenchConfigError(ValueError):

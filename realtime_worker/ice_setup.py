@@ -22,8 +22,13 @@ from enum import Enum
 from pathlib import Path
 from typing import Any
 
-from realtime_worker.config import PROJECT_ROOT, GearboxCfg, VehicleCfg, VehicleConfigError
-from realtime_worker.mapfiles import MapFileError, load_map_set
+from realtime_worker.io.map_files import MapFileError, load_map_set
+from realtime_worker.io.vehicle_files import (
+    PROJECT_ROOT,
+    GearboxCfg,
+    VehicleCfg,
+    VehicleConfigError,
+)
 from realtime_worker.model.catalyst import Catalyst, CatalystParams
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.gearbox_oil import GearboxOilParams, GearboxOilSetup
@@ -168,7 +173,7 @@ class FmuLink:
     __slots__ = ("fmu", "sim", "_pedal", "_inputs", "steps", "cost_sum_ns", "cost_max_ns")
 
     def __init__(self, fmu: Any, sim: Simulation, uses_pedal: bool) -> None:
-        from realtime_worker.fmu_ice import FmuIceInputs
+        from realtime_worker.io.fmu_ice import FmuIceInputs
 
         self.fmu = fmu
         self.sim = sim
@@ -225,7 +230,7 @@ FMU_PROBE_STEPS = 200
 def probe_fmu_step_us(choice: IceChoice, dt_s: float, steps: int = FMU_PROBE_STEPS) -> float:
     """Median cost [us] of one FMU round trip (set inputs, doStep, get outputs), measured on a
     separate, throw-away instance of the run's FMU at idle (speed 84 rad/s, 0 N m)."""
-    from realtime_worker.fmu_ice import FmuIce, FmuIceInputs, load_mapping
+    from realtime_worker.io.fmu_ice import FmuIce, FmuIceInputs, load_mapping
 
     assert choice.fmu_path is not None and choice.fmu_mapping_path is not None
     inp = FmuIceInputs(speed_rad_s=84.0, torque_demand_nm=0.0, coolant_temp_k=363.15,
@@ -267,7 +272,7 @@ def build_simulation(
     if choice.model is IceModel.THERMAL:
         return Simulation(vp, cycle, dt_s, IceSource.THERMAL, thermal_setup(choice),
                           gearbox_oil_setup(choice, vp)), None
-    from realtime_worker.fmu_ice import FmuIce, FmuInput, load_mapping
+    from realtime_worker.io.fmu_ice import FmuIce, FmuInput, load_mapping
 
     assert choice.fmu_path is not None and choice.fmu_mapping_path is not None
     if not choice.fmu_path.is_file():

@@ -18,9 +18,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from realtime_worker.config import DEFAULT_VEHICLE, load_vehicle, read_vehicle, twin_path
-from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import IceChoice, build_simulation, ice_choice
+from realtime_worker.io.cycle_files import load_cycle
+from realtime_worker.io.vehicle_files import DEFAULT_VEHICLE, load_vehicle, read_vehicle, twin_path
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.params import VehicleParams

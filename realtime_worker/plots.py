@@ -11,8 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from realtime_worker.config import PROJECT_ROOT  # noqa: E402
-from realtime_worker.mapfiles import read_map_file  # noqa: E402
+from realtime_worker.io.map_files import read_map_file  # noqa: E402
+from realtime_worker.io.vehicle_files import PROJECT_ROOT  # noqa: E402
 from realtime_worker.model.hev_ecu import HevMode  # noqa: E402
 from realtime_worker.model.params import VehicleParams  # noqa: E402
 from realtime_worker.model.simulation import CHANNEL_INDEX  # noqa: E402

@@ -23,18 +23,18 @@ from typing import Any
 
 from realtime_worker import contract as c
 from realtime_worker.bench_config import BenchConfig
-from realtime_worker.config import (
+from realtime_worker.ice_setup import FmuLink, build_simulation, check_fmu_realtime, ice_choice
+from realtime_worker.io.cycle_files import load_cycle
+from realtime_worker.io.map_files import MapFileError
+from realtime_worker.io.vehicle_files import (
     VEHICLES_DIR,
     VehicleConfigError,
     load_vehicle,
     read_vehicle,
     vehicle_path,
 )
-from realtime_worker.cycles_io import load_cycle
-from realtime_worker.ice_setup import FmuLink, build_simulation, check_fmu_realtime, ice_choice
 from realtime_worker.limits import LimitMonitor
 from realtime_worker.loop import Loop, LoopStatsSnapshot, Mode
-from realtime_worker.mapfiles import MapFileError
 from realtime_worker.model.cycles import Cycle, CycleError
 from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.results import RunSummary, completion_pct

@@ -37,7 +37,7 @@ import numpy.typing as npt
 import zenoh
 
 from realtime_worker import contract as c
-from realtime_worker.zenoh_config import ZenohSettings, build_config
+from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 
 log = logging.getLogger(__name__)
 

@@ -43,7 +43,8 @@ from realtime_worker.bench.virtual_bench import VirtualBench
 from realtime_worker.bench.virtual_plant import EngineCurves
 from realtime_worker.bench.watchdog import AlarmSeverity
 from realtime_worker.bench_config import BenchConfig
-from realtime_worker.config import load_vehicle
+from realtime_worker.io.map_files import load_map_set
+from realtime_worker.io.vehicle_files import load_vehicle
 from realtime_worker.loop import (
     LATENESS_EDGES_NS,
     Loop,
@@ -53,7 +54,6 @@ from realtime_worker.loop import (
     setup_realtime,
     teardown_realtime,
 )
-from realtime_worker.mapfiles import load_map_set
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.results import completion_pct

@@ -63,7 +63,7 @@ class EngineCurves:
     """The engine's characteristic curves (SI). Defaults: the analytic curves above.
 
     To make the virtual engine match the model's map ICE, pass the same tables (e.g. from
-    ``realtime_worker.mapfiles.load_map_set("maps/ice_1p4tsi")``: ``full_load``,
+    ``realtime_worker.io.map_files.load_map_set("maps/ice_1p4tsi")``: ``full_load``,
     ``friction`` and ``fuel_rate``); any callables with these signatures work.
     """
 

@@ -1,6 +1,6 @@
 """Drive-cycle traces: target speed (and optional grade) over time (pure: no I/O).
 
-A ``Cycle`` is built once before a run (from a CSV by ``realtime_worker/cycles_io.py``, or
+A ``Cycle`` is built once before a run (from a CSV by ``realtime_worker/io/cycle_files.py``, or
 directly from lists) and then only read in the step. Lookups are linear interpolation
 between breakpoints. The step calls ``speed_at`` with a monotonically increasing time, so
 the cycle keeps a segment cursor and normally only compares against the current segment;

@@ -1,6 +1,6 @@
 """1-D and 2-D lookup tables for the model (pure: no I/O).
 
-Tables are built once before a run from map files (see ``realtime_worker/mapfiles.py``)
+Tables are built once before a run from map files (see ``realtime_worker/io/map_files.py``)
 and then only read in the step. Pure-Python bisection + linear interpolation was measured
 at about 1.6 us per lookup here, against ~10 us for ``numpy.interp`` on a scalar, so the hot
 path uses plain lists.

@@ -1,6 +1,6 @@
 """Frozen parameter sets of the vehicle model (pure: no I/O).
 
-These are built once from a validated vehicle config (``realtime_worker/config.py``) and
+These are built once from a validated vehicle config (``realtime_worker/io/vehicle_files.py``) and
 never mutated during a step. Parameters that may change during a run (strategy thresholds,
 driver gains) live in :class:`StrategyParams` / :class:`DriverParams`; the simulation swaps
 the whole frozen object at a step boundary, so a step always sees one consistent set.

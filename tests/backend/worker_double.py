@@ -24,7 +24,7 @@ import zenoh
 
 from realtime_worker import contract as c
 from realtime_worker.contract.rpc import reply_error, reply_ok
-from realtime_worker.zenoh_config import ZenohSettings, build_config
+from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 
 CHANNELS = (
     c.ChannelDef("speed_target_mps", "m/s", 0.0, 60.0),

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from realtime_worker.cycles_io import (
+from realtime_worker.io.cycle_files import (
     CYCLES_DIR,
     MAX_ERRORS,
     CycleFileError,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from realtime_worker.mapfiles import MapFileError, load_map_set, load_table, read_map_file
+from realtime_worker.io.map_files import MapFileError, load_map_set, load_table, read_map_file
 from realtime_worker.model.maps import Extrapolation, Table1D, Table2D
 
 GOOD_1D = """\

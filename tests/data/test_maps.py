@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from realtime_worker.mapfiles import load_map_set, load_table, read_map_file
+from realtime_worker.io.map_files import load_map_set, load_table, read_map_file
 from realtime_worker.model.maps import Extrapolation, Table1D, Table2D
 
 ROOT = Path(__file__).resolve().parents[2]

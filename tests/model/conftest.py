@@ -7,8 +7,8 @@ from typing import Any
 
 import pytest
 
-from realtime_worker.config import DEFAULT_VEHICLE, VEHICLES_DIR, load_vehicle
-from realtime_worker.cycles_io import load_cycle
+from realtime_worker.io.cycle_files import load_cycle
+from realtime_worker.io.vehicle_files import DEFAULT_VEHICLE, VEHICLES_DIR, load_vehicle
 from realtime_worker.model.params import VehicleParams
 from realtime_worker.offline import RunOutput, run_cycle
 

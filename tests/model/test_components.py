@@ -170,7 +170,7 @@ def test_driver_feed_forward_alone_gives_the_required_pedal(hev: VehicleParams) 
 
 
 def test_safe_stop_opens_clutches_zeroes_em_and_brakes_to_rest(hev: VehicleParams) -> None:
-    from realtime_worker.cycles_io import load_cycle_csv
+    from realtime_worker.io.cycle_files import load_cycle_csv
     from realtime_worker.model.simulation import Simulation
 
     cyc = load_cycle_csv("time_s,speed_kmh\n0,0\n10,60\n60,60\n", name="t")

@@ -7,7 +7,12 @@ from pathlib import Path
 import pytest
 import yaml
 
-from realtime_worker.config import DEFAULT_VEHICLE, VehicleConfigError, load_vehicle, read_vehicle
+from realtime_worker.io.vehicle_files import (
+    DEFAULT_VEHICLE,
+    VehicleConfigError,
+    load_vehicle,
+    read_vehicle,
+)
 from realtime_worker.model.params import Topology
 
 BASE = yaml.safe_load(DEFAULT_VEHICLE.read_text())

@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from realtime_worker.cycles_io import load_cycle
+from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.model.hev_ecu import HevMode, IceOnReason
 from realtime_worker.model.params import BodyParams, VehicleParams
 from realtime_worker.model.simulation import CHANNEL_INDEX

@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from realtime_worker.config import VEHICLES_DIR, load_vehicle, read_vehicle
-from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import build_simulation, ice_choice, thermal_setup
+from realtime_worker.io.cycle_files import load_cycle
+from realtime_worker.io.vehicle_files import VEHICLES_DIR, load_vehicle, read_vehicle
 from realtime_worker.model.ice_thermal import ThermalState
 from realtime_worker.model.ice_thermal_link import ThermalIce, ThermalIceSetup
 from realtime_worker.model.simulation import CHANNEL_INDEX

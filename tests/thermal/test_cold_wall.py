@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import pytest
 
-from realtime_worker.config import VEHICLES_DIR, read_vehicle
 from realtime_worker.ice_setup import ice_choice, thermal_setup
+from realtime_worker.io.vehicle_files import VEHICLES_DIR, read_vehicle
 from realtime_worker.model.ice_thermal import ThermalEngine, ThermalState
 from realtime_worker.model.ice_thermal_link import ThermalIce, ThermalIceSetup
 from realtime_worker.model.maps import Table2D

@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("fmpy")
 pythonfmu_builder = pytest.importorskip("pythonfmu.builder")
 
-from realtime_worker.fmu_ice import (  # noqa: E402
+from realtime_worker.io.fmu_ice import (  # noqa: E402
     FmuIce,
     FmuIceInputs,
     FmuMapping,

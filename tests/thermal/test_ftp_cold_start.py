@@ -22,9 +22,9 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-from realtime_worker.config import VEHICLES_DIR, load_vehicle, read_vehicle
-from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import build_simulation, ice_choice
+from realtime_worker.io.cycle_files import load_cycle
+from realtime_worker.io.vehicle_files import VEHICLES_DIR, load_vehicle, read_vehicle
 from realtime_worker.model.simulation import Simulation
 
 DT_S = 0.01

@@ -13,9 +13,9 @@ import math
 
 import pytest
 
-from realtime_worker.config import VEHICLES_DIR, load_vehicle, read_vehicle
-from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import build_simulation, ice_choice
+from realtime_worker.io.cycle_files import load_cycle
+from realtime_worker.io.vehicle_files import VEHICLES_DIR, load_vehicle, read_vehicle
 from realtime_worker.model.gearbox_oil import GearboxOil, GearboxOilParams, GearboxOilSetup
 from realtime_worker.model.simulation import CHANNEL_INDEX
 
@@ -178,7 +178,7 @@ def _conv_doc() -> dict:
 def test_vehicle_file_switches_and_tunes_the_gearbox_oil() -> None:
     """gearbox.cold_loss off: warm maps, no oil state (the channel NaN) even with the thermal
     ICE; the heat capacity and cooling terms from the file reach the model."""
-    from realtime_worker.config import parse_vehicle, to_params
+    from realtime_worker.io.vehicle_files import parse_vehicle, to_params
 
     vp = load_vehicle(CONV)
     doc = _conv_doc()
@@ -202,7 +202,7 @@ def test_vehicle_file_switches_and_tunes_the_gearbox_oil() -> None:
 
 
 def test_bad_gearbox_oil_settings_are_refused_naming_the_key() -> None:
-    from realtime_worker.config import VehicleConfigError, parse_vehicle
+    from realtime_worker.io.vehicle_files import VehicleConfigError, parse_vehicle
 
     for key, bad in (("cold_loss", "maybe"), ("oil_heat_capacity_j_k", 0.0),
                      ("oil_ambient_w_k", -1.0), ("oil_ambient_w_k_per_mps", float("nan"))):
@@ -214,7 +214,7 @@ def test_bad_gearbox_oil_settings_are_refused_naming_the_key() -> None:
 
 def test_bare_yaml_off_switches_the_cold_loss_off(tmp_path) -> None:
     """YAML 1.1 reads `cold_loss: off` as the boolean false: taken as "off"."""
-    from realtime_worker.config import read_vehicle
+    from realtime_worker.io.vehicle_files import read_vehicle
 
     p = tmp_path / "v.yaml"
     p.write_text(CONV.read_text().replace("  cold_loss: co2mpas\n", "  cold_loss: off\n"))

@@ -15,7 +15,9 @@ from dataclasses import replace
 import pytest
 import yaml
 
-from realtime_worker.config import (
+from realtime_worker.ice_setup import build_simulation, ice_choice
+from realtime_worker.io.cycle_files import load_cycle
+from realtime_worker.io.vehicle_files import (
     DEFAULT_VEHICLE,
     VehicleConfigError,
     load_vehicle,
@@ -23,8 +25,6 @@ from realtime_worker.config import (
     read_vehicle,
     to_params,
 )
-from realtime_worker.cycles_io import load_cycle
-from realtime_worker.ice_setup import build_simulation, ice_choice
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.simulation import CHANNEL_INDEX
 from realtime_worker.run_parts import param_defs

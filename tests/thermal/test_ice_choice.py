@@ -10,8 +10,8 @@ import yaml
 
 from realtime_worker import contract as c
 from realtime_worker.__main__ import main
-from realtime_worker.config import DEFAULT_VEHICLE, VehicleConfigError, parse_vehicle
 from realtime_worker.ice_setup import IceModel, ice_choice
+from realtime_worker.io.vehicle_files import DEFAULT_VEHICLE, VehicleConfigError, parse_vehicle
 
 CYCLE_CSV = "time_s,speed_kmh\n0,0\n5,0\n15,40\n35,40\n45,0\n50,0\n"
 
@@ -37,7 +37,7 @@ def test_vehicle_config_ice_model_keys() -> None:
 
 
 def test_strategy_warm_up_key_converts_to_kelvin() -> None:
-    from realtime_worker.config import strategy_params
+    from realtime_worker.io.vehicle_files import strategy_params
 
     d = _cfg_dict()
     assert strategy_params(parse_vehicle(d).strategy).e_drive_min_coolant_temp_k == -float("inf")

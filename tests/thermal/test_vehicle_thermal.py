@@ -10,9 +10,14 @@ from dataclasses import dataclass, replace
 
 import pytest
 
-from realtime_worker.config import DEFAULT_VEHICLE, VEHICLES_DIR, load_vehicle, read_vehicle
-from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import build_simulation, ice_choice
+from realtime_worker.io.cycle_files import load_cycle
+from realtime_worker.io.vehicle_files import (
+    DEFAULT_VEHICLE,
+    VEHICLES_DIR,
+    load_vehicle,
+    read_vehicle,
+)
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.hev_ecu import IceOnReason
 from realtime_worker.model.params import VehicleParams

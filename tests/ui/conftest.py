@@ -217,7 +217,7 @@ def publish_alarm(stack: Stack, name: str, text: str) -> None:
     import zenoh
 
     from realtime_worker import contract as c
-    from realtime_worker.zenoh_config import ZenohSettings, build_config
+    from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 
     cfg = build_config(ZenohSettings(connect=(f"tcp/127.0.0.1:{stack.zenoh_port}",),
                                      listen=(f"tcp/127.0.0.1:{free_port()}",)))

@@ -18,7 +18,7 @@ import yaml  # type: ignore[import-untyped]
 
 from backend.zenoh_link import ZenohLink
 from realtime_worker import contract as c
-from realtime_worker.zenoh_config import ZenohSettings
+from realtime_worker.io.zenoh_config import ZenohSettings
 from tests.helpers import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -9,7 +9,7 @@ import pytest
 
 from backend.zenoh_link import ZenohLink
 from realtime_worker import contract as c
-from realtime_worker.zenoh_config import ZenohSettings
+from realtime_worker.io.zenoh_config import ZenohSettings
 from tests.helpers import free_port
 
 SCHEMA = c.Schema(

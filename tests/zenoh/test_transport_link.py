@@ -15,8 +15,8 @@ import zenoh
 
 from backend.zenoh_link import ZenohLink
 from realtime_worker import contract as c
+from realtime_worker.io.zenoh_config import build_config
 from realtime_worker.transport import CommandMailbox, WorkerTransport
-from realtime_worker.zenoh_config import build_config
 
 from .conftest import SCHEMA, wait_until, worker_settings
 

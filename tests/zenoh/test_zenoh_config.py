@@ -10,7 +10,7 @@ import pytest
 import zenoh
 
 from realtime_worker import contract as c
-from realtime_worker.zenoh_config import ZenohSettings, build_config
+from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 
 from .conftest import backend_settings, free_port, wait_until, worker_settings
 

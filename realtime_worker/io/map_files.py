@@ -35,7 +35,7 @@ from pydantic import (
     model_validator,
 )
 
-from realtime_worker import yaml_unique
+from realtime_worker.io import yaml_unique
 from realtime_worker.model.maps import Extrapolation, Table1D, Table2D
 
 UNIT_SUFFIXES = (

@@ -17,8 +17,8 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from realtime_worker import yaml_unique
-from realtime_worker.mapfiles import MapFileError, load_map_set
+from realtime_worker.io import yaml_unique
+from realtime_worker.io.map_files import MapFileError, load_map_set
 from realtime_worker.model import gearbox_oil
 from realtime_worker.model.maps import Table1D, Table2D
 from realtime_worker.model.params import (
@@ -35,7 +35,7 @@ from realtime_worker.model.params import (
     VehicleParams,
 )
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
 VEHICLES_DIR = PROJECT_ROOT / "configs" / "vehicles"
 DEFAULT_VEHICLE = VEHICLES_DIR / "golf_gte_p2.yaml"
 RPM = math.pi / 30.0
@@ -101,7 +101,7 @@ class IceCfg(_Strict):
     # ICE model of a run (issue 6, docs/thermal_model.md); realtime_worker/ice_setup.py builds it
     model: Literal["map", "thermal", "fmu"] = "map"
     fmu: str | None = None  # FMU file (model fmu), relative to the project root unless absolute
-    fmu_mapping: str | None = None  # its variable-mapping YAML (realtime_worker/fmu_ice.py)
+    fmu_mapping: str | None = None  # its variable-mapping YAML (realtime_worker/io/fmu_ice.py)
     ambient_temp_c: Annotated[float, Field(ge=-40, le=60)] = 23.0
     start_temp_c: Annotated[float, Field(ge=-40, le=120)] | None = None  # soak; None = ambient
     hot_start: bool = False  # start from ThermalEngine.warmed_up_state instead of a soak

@@ -29,7 +29,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from realtime_worker import yaml_unique
+from realtime_worker.io import yaml_unique
 
 BACKEND_ENDPOINT = "tcp/127.0.0.1:7447"
 WORKER_LISTEN_ENDPOINT = "tcp/127.0.0.1:7448"

@@ -37,7 +37,7 @@ MAX_ERRORS = 50
 KMH_PER_MPS = 3.6
 IDLE_SPEED_KMH = 0.0  # a sample counts as idle when its speed is exactly 0 (cycle_stats.json)
 
-CYCLES_DIR = Path(__file__).resolve().parent.parent / "cycles"
+CYCLES_DIR = Path(__file__).resolve().parents[2] / "cycles"
 
 _REQUIRED = ("time_s", "speed_kmh")
 _GRADE_NAMES = ("grade_pct", "grade_percent")

@@ -36,7 +36,7 @@ from typing import Any
 import yaml  # type: ignore[import-untyped]
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
-from realtime_worker import yaml_unique
+from realtime_worker.io import yaml_unique
 
 
 class FmuMappingError(ValueError):
