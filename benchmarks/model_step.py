@@ -24,10 +24,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from realtime_worker.ice_setup import build_simulation, ice_choice  # noqa: E402
 from realtime_worker.io.cycle_files import load_cycle  # noqa: E402
 from realtime_worker.io.vehicle_files import DEFAULT_VEHICLE, load_vehicle, read_vehicle  # noqa: E402
 from realtime_worker.model.simulation import Simulation  # noqa: E402
+from realtime_worker.setup.build import build_simulation, ice_choice  # noqa: E402
 
 
 def step_cost(seconds: float, ice: str = "map") -> list[int]:

@@ -24,7 +24,7 @@ def _vehicle_arg(v: str | None) -> Path | None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from realtime_worker.offline import format_summary, simulate
+    from realtime_worker.offline.simulate import format_summary, simulate
 
     summary = simulate(
         _vehicle_arg(args.vehicle),

@@ -23,7 +23,6 @@ from typing import Any
 
 from realtime_worker import contract as c
 from realtime_worker.bench_config import BenchConfig
-from realtime_worker.ice_setup import FmuLink, build_simulation, check_fmu_realtime, ice_choice
 from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.io.map_files import MapFileError
 from realtime_worker.io.vehicle_files import (
@@ -48,6 +47,7 @@ from realtime_worker.run_parts import (
     param_defs,
     results,
 )
+from realtime_worker.setup.build import FmuLink, build_simulation, check_fmu_realtime, ice_choice
 from realtime_worker.supervisor import RunState
 from realtime_worker.transport import PendingCommand
 

@@ -98,7 +98,7 @@ class IceCfg(_Strict):
     co2_per_fuel_kg_kg: Annotated[float, Field(gt=2, lt=4)]
     accessory_power_w: NonNeg = 0.0
     alternator_efficiency: Annotated[float, Field(gt=0.3, le=1)] = 0.65
-    # ICE model of a run (issue 6, docs/thermal_model.md); realtime_worker/ice_setup.py builds it
+    # ICE model of a run (issue 6, docs/thermal_model.md); realtime_worker/setup/build.py builds it
     model: Literal["map", "thermal", "fmu"] = "map"
     fmu: str | None = None  # FMU file (model fmu), relative to the project root unless absolute
     fmu_mapping: str | None = None  # its variable-mapping YAML (realtime_worker/io/fmu_ice.py)

@@ -47,7 +47,7 @@ class IceSource(Enum):
     MAP = "map"  # simulated map-based ICE
     BENCH = "bench"  # the real engine on the test bench: measured torque and fuel flow
     THERMAL = "thermal"  # map ICE + friction model + 18-node thermal network (ice_thermal_link)
-    # an FMU outside the model (FmuLink in realtime_worker/ice_setup.py): its torque and fuel
+    # an FMU outside the model (FmuLink in realtime_worker/setup/build.py): its torque and fuel
     # flow enter through set_measured_ice() exactly like a bench measurement
     FMU = "fmu"
 

@@ -10,7 +10,7 @@ import pytest
 from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.io.vehicle_files import DEFAULT_VEHICLE, VEHICLES_DIR, load_vehicle
 from realtime_worker.model.params import VehicleParams
-from realtime_worker.offline import RunOutput, run_cycle
+from realtime_worker.offline.simulate import RunOutput, run_cycle
 
 CONVENTIONAL = VEHICLES_DIR / "golf_tsi_conventional.yaml"
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.params import VehicleParams
-from realtime_worker.offline import format_summary, run_cycle
+from realtime_worker.offline.simulate import format_summary, run_cycle
 
 
 def test_electric_only_run_has_no_soc_corrected_fuel(hev: VehicleParams) -> None:

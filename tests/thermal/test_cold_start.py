@@ -7,7 +7,6 @@ import math
 
 import pytest
 
-from realtime_worker.ice_setup import build_simulation, ice_choice, thermal_setup
 from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.io.vehicle_files import VEHICLES_DIR, load_vehicle, read_vehicle
 from realtime_worker.model.ice_thermal import ThermalState
@@ -18,6 +17,7 @@ from realtime_worker.model.thermal_params import (
     ColdStartParams,
     EngineGeometry,
 )
+from realtime_worker.setup.build import build_simulation, ice_choice, thermal_setup
 
 LHV = 42.7e6
 CONV = VEHICLES_DIR / "golf_tsi_conventional.yaml"

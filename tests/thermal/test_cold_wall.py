@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import pytest
 
-from realtime_worker.ice_setup import ice_choice, thermal_setup
 from realtime_worker.io.vehicle_files import VEHICLES_DIR, read_vehicle
 from realtime_worker.model.ice_thermal import ThermalEngine, ThermalState
 from realtime_worker.model.ice_thermal_link import ThermalIce, ThermalIceSetup
 from realtime_worker.model.maps import Table2D
 from realtime_worker.model.thermal_params import NO_COLD_START_MEASURES, ThermalParams
+from realtime_worker.setup.build import ice_choice, thermal_setup
 
 P = ThermalParams()
 AMB_K = 296.15

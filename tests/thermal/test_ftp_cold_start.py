@@ -22,10 +22,10 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-from realtime_worker.ice_setup import build_simulation, ice_choice
 from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.io.vehicle_files import VEHICLES_DIR, load_vehicle, read_vehicle
 from realtime_worker.model.simulation import Simulation
+from realtime_worker.setup.build import build_simulation, ice_choice
 
 DT_S = 0.01
 CONV = VEHICLES_DIR / "golf_tsi_conventional.yaml"

@@ -13,11 +13,11 @@ import math
 
 import pytest
 
-from realtime_worker.ice_setup import build_simulation, ice_choice
 from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.io.vehicle_files import VEHICLES_DIR, load_vehicle, read_vehicle
 from realtime_worker.model.gearbox_oil import GearboxOil, GearboxOilParams, GearboxOilSetup
 from realtime_worker.model.simulation import CHANNEL_INDEX
+from realtime_worker.setup.build import build_simulation, ice_choice
 
 # EA211 1.4 TSI: 250 N m, 110 kW (docs/vehicle_data.md)
 T_MAX_NM, P_MAX_W = 250.0, 110e3

@@ -15,7 +15,6 @@ from dataclasses import replace
 import pytest
 import yaml
 
-from realtime_worker.ice_setup import build_simulation, ice_choice
 from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.io.vehicle_files import (
     DEFAULT_VEHICLE,
@@ -28,6 +27,7 @@ from realtime_worker.io.vehicle_files import (
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.simulation import CHANNEL_INDEX
 from realtime_worker.run_parts import param_defs
+from realtime_worker.setup.build import build_simulation, ice_choice
 
 DT_S = 0.01
 CAP_NM = 25.0  # ~2.3 bar BMEP on 1.4 l: the retard keeps ~55 % of its effect

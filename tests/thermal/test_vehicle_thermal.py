@@ -10,7 +10,6 @@ from dataclasses import dataclass, replace
 
 import pytest
 
-from realtime_worker.ice_setup import build_simulation, ice_choice
 from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.io.vehicle_files import (
     DEFAULT_VEHICLE,
@@ -23,6 +22,7 @@ from realtime_worker.model.hev_ecu import IceOnReason
 from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.results import RunSummary
 from realtime_worker.model.simulation import CHANNEL_INDEX, IceSource, Simulation
+from realtime_worker.setup.build import build_simulation, ice_choice
 
 DT_S = 0.01
 CONV = VEHICLES_DIR / "golf_tsi_conventional.yaml"

@@ -18,7 +18,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from realtime_worker.ice_setup import IceChoice, build_simulation, ice_choice
 from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.io.vehicle_files import DEFAULT_VEHICLE, load_vehicle, read_vehicle, twin_path
 from realtime_worker.model.cycles import Cycle
@@ -26,6 +25,7 @@ from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.results import RunSummary
 from realtime_worker.model.simulation import CHANNELS, Simulation, state_names
+from realtime_worker.setup.build import IceChoice, build_simulation, ice_choice
 
 
 @dataclass
@@ -168,7 +168,7 @@ def simulate(
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_timeseries(out_dir / "timeseries.parquet", main.rows)
     if plots:
-        from realtime_worker import plots as plot_mod
+        from realtime_worker.offline import plots as plot_mod
 
         plot_mod.fig7_trace(out_dir / "fig7_trace.png", main.rows, summary)
         plot_mod.fig5_operating_points(

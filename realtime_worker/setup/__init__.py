@@ -1,0 +1,8 @@
+"""Building a run's Simulation from its request, the same for the offline runner and the worker.
+
+- ``build``: the ICE model choice (map, thermal, FMU) and ``build_simulation``; ``FmuLink``
+  steps an FMU before each model step.
+- ``run_inputs``: the vehicle cache and the cycle argument (built-in name, CSV, ``@a:b`` slice).
+
+May import ``contract``, ``model`` and ``io`` (import-linter, pyproject.toml).
+"""
