@@ -110,7 +110,7 @@ def worker_ports(cmd: Sequence[str]) -> list[tuple[str, int, str]]:
     args = list(cmd)
     listen: list[str] = [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--zenoh-listen"]
     if not listen and "--config" in args[:-1]:
-        from realtime_worker.bench_config import BenchConfigError, load_bench_config
+        from realtime_worker.runtime.bench_config import BenchConfigError, load_bench_config
 
         try:
             listen = list(load_bench_config(args[args.index("--config") + 1]).zenoh.listen)

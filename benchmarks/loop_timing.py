@@ -25,7 +25,7 @@ from array import array
 from dataclasses import dataclass
 from pathlib import Path
 
-from realtime_worker.loop import (
+from realtime_worker.runtime.loop import (
     LATENESS_LABELS,
     Loop,
     LoopConfig,
@@ -34,7 +34,7 @@ from realtime_worker.loop import (
     setup_realtime,
     teardown_realtime,
 )
-from realtime_worker.recorder import Recorder
+from realtime_worker.runtime.recorder import Recorder
 
 
 @dataclass(frozen=True)

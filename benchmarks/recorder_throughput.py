@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from realtime_worker.recorder import JOURNAL_NAME, Recorder
+from realtime_worker.runtime.recorder import JOURNAL_NAME, Recorder
 
 
 @dataclass(frozen=True)

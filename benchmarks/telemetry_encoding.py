@@ -86,7 +86,7 @@ def _time_us(fn: Callable[[], object], repeat: int) -> np.ndarray:
 def offer_cost(repeat: int) -> None:
     from realtime_worker import contract as c
     from realtime_worker.io.zenoh_config import ZenohSettings
-    from realtime_worker.transport import WorkerTransport
+    from realtime_worker.runtime.transport import WorkerTransport
 
     schema = c.Schema(tuple(c.ChannelDef(f"ch{i}", "1", 0, 1) for i in range(N_CHANNELS)))
     w = WorkerTransport("bench", ZenohSettings.worker_default(), lambda r: c.reply_ok(), schema)

@@ -9,11 +9,12 @@ recorder (journal + MDF4 at the end) and zenoh publisher, paced in real time.
     ... --baseline        # then the machine's floor: a loop that only busy-waits the same step
 
 The worker runs in this process exactly as ``serve`` runs it (``Worker`` from
-realtime_worker.worker, the bench config configs/benches/virtual.yaml, its real-time settings);
-the run is started through the worker's CommandMailbox like a zenoh rpc would. Prints step cost
-p50/p99 (the step alone, every cycle), wake-up lateness p50/p99/p99.9/max (every cycle, from
-the loop's lateness trace), cycles > 100 us and > 1 ms late, drift model vs wall at the end,
-and the CPU share of the worker process and of its loop thread (from /proc).
+realtime_worker.runtime.worker, the bench config configs/benches/virtual.yaml, its real-time
+settings); the run is started through the worker's CommandMailbox like a zenoh rpc would.
+Prints step cost p50/p99 (the step alone, every cycle), wake-up lateness p50/p99/p99.9/max
+(every cycle, from the loop's lateness trace), cycles > 100 us and > 1 ms late, drift model
+vs wall at the end, and the CPU share of the worker process and of its loop thread (from
+/proc).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from realtime_worker import contract as c  # noqa: E402
-from realtime_worker.bench_config import load_bench_config  # noqa: E402
+from realtime_worker.runtime.bench_config import load_bench_config  # noqa: E402
 
 
 def _free_port() -> int:
@@ -116,7 +117,7 @@ def main() -> int:
         _subscriber(a.as_subscriber, a.sub_seconds)
         return 0
 
-    from realtime_worker.worker import Worker
+    from realtime_worker.runtime.worker import Worker
 
     duration = 1800.0 if a.full else a.seconds
     cycle = "wltc_class3b" if a.full else f"wltc_class3b@0:{duration:g}"

@@ -10,7 +10,7 @@ from realtime_worker.io.cycle_files import CycleFileError
 from realtime_worker.io.map_files import MapFileError
 from realtime_worker.io.vehicle_files import VehicleConfigError, vehicle_path
 from realtime_worker.model.cycles import CycleError
-from realtime_worker.serve import add_parser as add_serve_parser
+from realtime_worker.runtime.serve import add_parser as add_serve_parser
 
 
 def _vehicle_arg(v: str | None) -> Path | None:

@@ -39,7 +39,7 @@ safety:
   dyno_ramp_rad_s2: 600.0     # safe-stop ramp: 6000 rpm to 0 in about 1 s
   max_pause_s: 600.0
 
-# Limits on recorded channels (realtime_worker/run_parts.py); SI units. Shutdown -> safe stop.
+# Limits on recorded channels (realtime_worker/runtime/run_tables.py); SI units. Shutdown -> safe stop.
 limits:
   - {channel: ice_speed_rad_s, warn_high: 680.7, shutdown_high: 712.1, deadband: 10.0}        # ICE overspeed: 6500 / 6800 rpm (model crank)
   - {channel: bench_ice_speed_rad_s, warn_high: 680.7, shutdown_high: 733.0, deadband: 10.0}  # dyno shaft overspeed: 6500 / 7000 rpm (measured)

@@ -17,7 +17,7 @@ from backend.repos import Run, RunStatus
 from backend.routers.runs import CSV_FLOAT_FORMAT
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.simulation import state_names
-from realtime_worker.recorder import Recorder, run_dir_for
+from realtime_worker.runtime.recorder import Recorder, run_dir_for
 from tests.backend.conftest import Backend
 
 

@@ -13,7 +13,7 @@ from fastapi.testclient import TestClient
 
 from backend.app import create_app
 from backend.repos import Run, RunStatus
-from realtime_worker.recorder import run_dir_for, write_run_json
+from realtime_worker.runtime.recorder import run_dir_for, write_run_json
 from tests.backend.conftest import free_port, make_settings
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from backend.repos import Run, RunStatus
-from realtime_worker.recorder import Recorder, run_dir_for
+from realtime_worker.runtime.recorder import Recorder, run_dir_for
 from tests.backend.conftest import Backend
 
 

@@ -132,9 +132,6 @@ def test_every_command_exists() -> None:
             continue
         assert cmd[1] == "-m", cmd
         module = cmd[2]
-        if module == "realtime_worker" and "serve" in cmd and \
-                importlib.util.find_spec("realtime_worker.serve") is None:
-            pytest.xfail("`python -m realtime_worker serve` is not on this branch yet")
         assert importlib.util.find_spec(module) is not None, f"no module {module}"
         if "--config" in cmd:
             cfg = REPO / cmd[cmd.index("--config") + 1]

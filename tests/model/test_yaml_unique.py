@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from realtime_worker.bench_config import BenchConfigError, load_bench_config
 from realtime_worker.io.map_files import MapFileError, read_map_file
 from realtime_worker.io.vehicle_files import VEHICLES_DIR, VehicleConfigError, read_vehicle
 from realtime_worker.io.yaml_unique import safe_load
+from realtime_worker.runtime.bench_config import BenchConfigError, load_bench_config
 
 ROOT = Path(__file__).resolve().parents[2]
 

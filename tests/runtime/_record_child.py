@@ -12,8 +12,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from realtime_worker.loop import Loop, LoopConfig, Mode, RealtimeConfig
-from realtime_worker.recorder import Recorder
+from realtime_worker.runtime.loop import Loop, LoopConfig, Mode, RealtimeConfig
+from realtime_worker.runtime.recorder import Recorder
 
 
 @dataclass(frozen=True)

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 from asammdf import MDF
 
-from realtime_worker.limits import LimitConfig, LimitMonitor
-from realtime_worker.loop import Loop, LoopConfig, Mode
-from realtime_worker.params import ParamDef, ParamGroup, ParamStore, ParamType
-from realtime_worker.recorder import MDF_NAME, Recorder, write_run_json
-from realtime_worker.supervisor import Command, RunState, Supervisor
+from realtime_worker.runtime.limits import LimitConfig, LimitMonitor
+from realtime_worker.runtime.loop import Loop, LoopConfig, Mode
+from realtime_worker.runtime.param_store import ParamDef, ParamGroup, ParamStore, ParamType
+from realtime_worker.runtime.recorder import MDF_NAME, Recorder, write_run_json
+from realtime_worker.runtime.supervisor import Command, RunState, Supervisor
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ import math
 import pytest
 from pydantic import ValidationError
 
-from realtime_worker.limits import (
+from realtime_worker.runtime.limits import (
     Change,
     Level,
     LimitConfig,

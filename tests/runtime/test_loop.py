@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from realtime_worker.loop import (
+from realtime_worker.runtime.loop import (
     FakeClock,
     Loop,
     LoopConfig,

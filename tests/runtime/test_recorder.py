@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 from asammdf import MDF
 
-from realtime_worker import recorder as recorder_mod
 from realtime_worker.model.gearbox import ShiftPhase
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.simulation import state_names
-from realtime_worker.recorder import (
+from realtime_worker.runtime import recorder as recorder_mod
+from realtime_worker.runtime.recorder import (
     JOURNAL_NAME,
     MDF_NAME,
     JournalError,

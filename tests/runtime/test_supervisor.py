@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from realtime_worker.supervisor import (
+from realtime_worker.runtime.supervisor import (
     OPERATOR_COMMANDS,
     SAFE_STOP_SEQUENCE,
     TRANSITIONS,

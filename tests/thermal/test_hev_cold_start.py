@@ -26,7 +26,7 @@ from realtime_worker.io.vehicle_files import (
 )
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.simulation import CHANNEL_INDEX
-from realtime_worker.run_parts import param_defs
+from realtime_worker.runtime.run_tables import param_defs
 from realtime_worker.setup.build import build_simulation, ice_choice
 
 DT_S = 0.01

@@ -195,8 +195,8 @@ def inprocess_worker(tmp: Path, **changes: Any) -> Any:
     """A ``Worker`` in this process (for tests that look at its run objects afterwards) on
     the virtual bench config: own CAN channel and loopback ports, no SCHED_FIFO; ``changes``
     update top-level sections key by key (e.g. ``recorder={"queue_rows": 100}``)."""
-    from realtime_worker.bench_config import load_bench_config
-    from realtime_worker.worker import Worker
+    from realtime_worker.runtime.bench_config import load_bench_config
+    from realtime_worker.runtime.worker import Worker
 
     raw = yaml.safe_load((ROOT / "configs/benches/virtual.yaml").read_text())
     raw["loop"]["realtime"] = {"cpu_affinity": None, "sched_fifo": False, "lock_memory": False}

@@ -20,9 +20,10 @@ import pytest
 from asammdf import MDF
 
 from realtime_worker import contract as c
-from realtime_worker import recorder, run_setup
 from realtime_worker.model.gearbox import ShiftPhase
 from realtime_worker.model.hev_ecu import HevMode
+from realtime_worker.runtime import recorder
+from realtime_worker.runtime import run_resources as run_setup
 from tests.worker.conftest import inprocess_worker, wait_until
 
 

@@ -12,7 +12,7 @@ import pytest
 from asammdf import MDF
 
 from realtime_worker import contract as c
-from realtime_worker.bench_config import load_bench_config
+from realtime_worker.runtime.bench_config import load_bench_config
 from tests.worker.conftest import ROOT, Rig, wait_until, write_cycle
 
 pytestmark = pytest.mark.timeout(300)

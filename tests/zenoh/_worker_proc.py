@@ -12,7 +12,7 @@ import threading
 import time
 
 from realtime_worker import contract as c
-from realtime_worker.transport import CommandMailbox, WorkerTransport
+from realtime_worker.runtime.transport import CommandMailbox, WorkerTransport
 from tests.zenoh.conftest import SCHEMA, worker_settings
 
 

@@ -11,7 +11,7 @@ import zenoh
 from backend.zenoh_link import ZenohLink
 from realtime_worker import contract as c
 from realtime_worker.io.zenoh_config import build_config
-from realtime_worker.transport import WorkerTransport
+from realtime_worker.runtime.transport import WorkerTransport
 
 from .conftest import SCHEMA, wait_until, worker_settings
 

@@ -25,20 +25,20 @@ from typing import TYPE_CHECKING, Any
 from realtime_worker import contract as c
 from realtime_worker.bench.interface import InterfaceState
 from realtime_worker.bench.virtual_bench import BenchFaults
-from realtime_worker.run_parts import ECU_NAMES, apply_to_model
-from realtime_worker.run_setup import RunCtx, SetWait, build_run
-from realtime_worker.supervisor import TRANSITIONS, Command, RunState
-from realtime_worker.transport import PendingCommand
+from realtime_worker.runtime.run_resources import RunCtx, SetWait, build_run
+from realtime_worker.runtime.run_tables import ECU_NAMES, apply_to_model
+from realtime_worker.runtime.supervisor import TRANSITIONS, Command, RunState
+from realtime_worker.runtime.transport import PendingCommand
 
 if TYPE_CHECKING:
     from collections import deque
 
     from realtime_worker.bench.can_bench import CanBench
     from realtime_worker.bench.virtual_bench import VirtualBench
-    from realtime_worker.bench_config import BenchConfig
-    from realtime_worker.params import ParamDef, ParamStore
-    from realtime_worker.supervisor import Supervisor
-    from realtime_worker.transport import WorkerTransport
+    from realtime_worker.runtime.bench_config import BenchConfig
+    from realtime_worker.runtime.param_store import ParamDef, ParamStore
+    from realtime_worker.runtime.supervisor import Supervisor
+    from realtime_worker.runtime.transport import WorkerTransport
 
 S = RunState
 _NAN = float("nan")

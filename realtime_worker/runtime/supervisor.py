@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Protocol, assert_never
 
 from realtime_worker.contract import RunState  # one definition, shared with the backend
-from realtime_worker.limits import AlarmChange
+from realtime_worker.runtime.limits import AlarmChange
 
 EventTuple = tuple[float, str, str]  # (t_s, kind, text), the event shape shared with the model
 

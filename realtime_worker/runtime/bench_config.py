@@ -23,8 +23,8 @@ from realtime_worker.bench.config import BenchLinkConfig, CanInterfaceKind
 from realtime_worker.io import yaml_unique
 from realtime_worker.io.vehicle_files import PROJECT_ROOT
 from realtime_worker.io.zenoh_config import ZenohSettings
-from realtime_worker.limits import LimitConfig
-from realtime_worker.loop import RealtimeConfig
+from realtime_worker.runtime.limits import LimitConfig
+from realtime_worker.runtime.loop import RealtimeConfig
 
 
 class BenchConfigError(ValueError):

@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 from realtime_worker import contract as c
-from realtime_worker.bench_config import BenchConfig
 from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.io.map_files import MapFileError
 from realtime_worker.io.vehicle_files import (
@@ -32,24 +31,25 @@ from realtime_worker.io.vehicle_files import (
     read_vehicle,
     vehicle_path,
 )
-from realtime_worker.limits import LimitMonitor
-from realtime_worker.loop import Loop, LoopStatsSnapshot, Mode
 from realtime_worker.model.cycles import Cycle, CycleError
 from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.results import RunSummary, completion_pct
 from realtime_worker.model.simulation import Simulation
-from realtime_worker.params import Ack, ParamStore
-from realtime_worker.recorder import FinaliseReport, Recorder, run_dir_for, write_run_json
-from realtime_worker.run_parts import (
+from realtime_worker.runtime.bench_config import BenchConfig
+from realtime_worker.runtime.limits import LimitMonitor
+from realtime_worker.runtime.loop import Loop, LoopStatsSnapshot, Mode
+from realtime_worker.runtime.param_store import Ack, ParamStore
+from realtime_worker.runtime.recorder import FinaliseReport, Recorder, run_dir_for, write_run_json
+from realtime_worker.runtime.run_tables import (
     ALL_CHANNELS,
     apply_to_model,
     edited_params,
     param_defs,
     results,
 )
+from realtime_worker.runtime.supervisor import RunState
+from realtime_worker.runtime.transport import PendingCommand
 from realtime_worker.setup.build import FmuLink, build_simulation, check_fmu_realtime, ice_choice
-from realtime_worker.supervisor import RunState
-from realtime_worker.transport import PendingCommand
 
 _SLICE_RE = re.compile(r"^(?P<name>.+)@(?P<a>\d+(\.\d+)?):(?P<b>\d+(\.\d+)?)$")
 _MODES = {c.Pace.REALTIME: Mode.REALTIME, c.Pace.ACCELERATED: Mode.ACCELERATED,

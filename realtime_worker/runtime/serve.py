@@ -1,7 +1,7 @@
 """``python -m realtime_worker serve --config configs/benches/virtual.yaml``: the worker process.
 
 Boundary: command line, logging set-up, signals and process lifetime only; everything else is
-``realtime_worker.worker.Worker``. SIGTERM and SIGINT end the process cleanly: an active run
+``realtime_worker.runtime.worker.Worker``. SIGTERM and SIGINT end the process cleanly: an active run
 is safe-stopped (aborted with the reason), its recording finalised, then zenoh is closed.
 ``--max-s`` bounds the process lifetime (tests, demos): reaching it is a clean shutdown too.
 """
@@ -17,9 +17,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from realtime_worker.bench_config import BenchConfigError, load_bench_config
+from realtime_worker.runtime.bench_config import BenchConfigError, load_bench_config
 
-log = logging.getLogger("realtime_worker.serve")
+log = logging.getLogger(__name__)
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -56,7 +56,7 @@ def main(args: argparse.Namespace) -> int:
     except (BenchConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    from realtime_worker.worker import Worker  # heavy imports after argument checks
+    from realtime_worker.runtime.worker import Worker  # heavy imports after argument checks
 
     worker = Worker(cfg)
     stop = threading.Event()

@@ -42,10 +42,15 @@ from realtime_worker.bench.interface import BenchCommand, InterfaceState
 from realtime_worker.bench.virtual_bench import VirtualBench
 from realtime_worker.bench.virtual_plant import EngineCurves
 from realtime_worker.bench.watchdog import AlarmSeverity
-from realtime_worker.bench_config import BenchConfig
 from realtime_worker.io.map_files import load_map_set
 from realtime_worker.io.vehicle_files import load_vehicle
-from realtime_worker.loop import (
+from realtime_worker.model.cycles import Cycle
+from realtime_worker.model.hev_ecu import HevMode
+from realtime_worker.model.results import completion_pct
+from realtime_worker.model.simulation import CHANNEL_INDEX, Simulation, state_names
+from realtime_worker.runtime.bench_config import BenchConfig
+from realtime_worker.runtime.commands import WorkerCommands
+from realtime_worker.runtime.loop import (
     LATENESS_EDGES_NS,
     Loop,
     LoopConfig,
@@ -54,17 +59,17 @@ from realtime_worker.loop import (
     setup_realtime,
     teardown_realtime,
 )
-from realtime_worker.model.cycles import Cycle
-from realtime_worker.model.hev_ecu import HevMode
-from realtime_worker.model.results import completion_pct
-from realtime_worker.model.simulation import CHANNEL_INDEX, Simulation, state_names
-from realtime_worker.params import ParamStore
-from realtime_worker.recorder import recover_all
-from realtime_worker.run_parts import ALL_CHANNELS, param_defs, schema_channels, schema_params
-from realtime_worker.run_setup import RunCtx, mark_recovered, preload_vehicles
-from realtime_worker.supervisor import Command, RunState, Supervisor
-from realtime_worker.transport import CommandMailbox, WorkerTransport
-from realtime_worker.worker_commands import WorkerCommands
+from realtime_worker.runtime.param_store import ParamStore
+from realtime_worker.runtime.recorder import recover_all
+from realtime_worker.runtime.run_resources import RunCtx, mark_recovered, preload_vehicles
+from realtime_worker.runtime.run_tables import (
+    ALL_CHANNELS,
+    param_defs,
+    schema_channels,
+    schema_params,
+)
+from realtime_worker.runtime.supervisor import Command, RunState, Supervisor
+from realtime_worker.runtime.transport import CommandMailbox, WorkerTransport
 
 log = logging.getLogger(__name__)
 S = RunState

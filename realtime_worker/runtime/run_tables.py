@@ -1,6 +1,7 @@
 """What a worker run is made of, as data: recorded channels, live parameters, run.json.
 
-Boundary: tables and pure helpers for ``realtime_worker.worker``; no threads, no bus, no zenoh.
+Boundary: tables and pure helpers for ``realtime_worker.runtime.worker``; no threads, no bus,
+no zenoh.
 The recorded row of one step is ``sim.sample`` (the model's CHANNELS) followed by
 ``BENCH_CHANNELS`` (what the bench measured, what the model commanded, loop lateness), in
 this order; the same layout is the telemetry schema and the limit monitor's index space.
@@ -17,7 +18,7 @@ from realtime_worker import contract as c
 from realtime_worker.bench.interface import EcuParam
 from realtime_worker.bench.virtual_plant import ECU_PARAMS
 from realtime_worker.model.simulation import CHANNELS, Channel, Simulation
-from realtime_worker.params import Ack, ParamDef, ParamGroup, ParamType, Value
+from realtime_worker.runtime.param_store import Ack, ParamDef, ParamGroup, ParamType, Value
 
 BENCH_CHANNELS: tuple[Channel, ...] = (
     Channel("bench_ice_torque_nm", "N*m", -200.0, 450.0, "measured ICE torque"),

@@ -1,0 +1,14 @@
+"""``python -m realtime_worker serve``: the 1 kHz worker of one test bench.
+
+- ``serve``: the command line; ``worker``: the worker process (zenoh rpc, runs, status);
+  ``commands``: what each rpc does; ``supervisor``: the run-state transitions.
+- ``run_resources``: what one run owns (simulation, recorder, parameters, limits) and its
+  end (MDF4, run.json); ``run_tables``: recorded channels and live parameters as data.
+- ``loop``: the paced step loop; ``limits``: limit monitoring; ``param_store``: live
+  parameter edits; ``transport``: the zenoh side (telemetry, status, rpc mailbox).
+- ``recorder``: the crash-safe journal; ``mdf_export``: journal -> verified MDF4, recovery.
+- ``bench_config``: the bench file (``configs/benches/*.yaml``).
+
+May import every layer below it (``bench``, ``setup``, ``io``, ``model``, ``contract``);
+never ``offline`` (import-linter, pyproject.toml).
+"""
