@@ -21,11 +21,10 @@ from backend.live import LiveHub
 from backend.repos import Repo, Role, User
 from backend.security import LinkSigner, hash_token
 from backend.settings import Settings
+from realtime_worker import contract as c
 
 COOKIE = "hevbench_session"
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
-# Bench names as the zenoh contract allows them (they become key segments).
-BENCH_RE = re.compile(r"^[a-z0-9_-]{1,32}$")
 
 
 class RateLimiter:
@@ -135,7 +134,7 @@ Admin = Annotated[User, require(Role.admin)]
 
 def checked_name(value: str, what: str) -> str:
     """Bench, run, cycle names end up in zenoh keys and paths: allow a safe alphabet only."""
-    if what == "bench" and not BENCH_RE.fullmatch(value):
+    if what == "bench" and not c.BENCH_RE.fullmatch(value):
         raise HTTPException(status.HTTP_400_BAD_REQUEST,
                             f"invalid bench name {value!r}: use a-z 0-9 _ - (max 32)")
     if not NAME_RE.fullmatch(value) or ".." in value:

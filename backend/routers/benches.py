@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import secrets
 import time
 from enum import StrEnum
 from typing import Annotated
@@ -16,6 +15,7 @@ from backend.repos import Role, Run, RunStatus
 from backend.routers.runs import run_out
 from backend.rpc import call, locked, require_bench, require_lock
 from backend.schemas import BenchOut, CommandOut, Message, RunOut, RunStartIn
+from realtime_worker import contract as c
 
 router = APIRouter(prefix="/api/benches", tags=["benches"])
 
@@ -101,7 +101,7 @@ def start_run(bench: BenchName, body: RunStartIn, user: Operator, svc: ServicesD
     held = svc.fleet.acquire_lock(bench, user.username)  # no expiry: the run's lock
     if held is not None:
         raise locked(bench, held)
-    run_id = f"{bench}-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}-{secrets.token_hex(3)}"
+    run_id = c.new_run_id(bench)
     run = Run(id=run_id, bench=bench, cycle=cycle, vehicle=body.vehicle,
               ice_source=body.ice_source.value, pace=body.pace.value,
               status=RunStatus.starting, status_reason=None, started_by=user.username,

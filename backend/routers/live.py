@@ -16,7 +16,8 @@ import contextlib
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from backend.deps import BENCH_RE, Services, websocket_user
+from backend.deps import Services, websocket_user
+from realtime_worker import contract as c
 
 router = APIRouter(prefix="/api/benches", tags=["live"])
 SESSION_CHECK_S = 1.0
@@ -29,7 +30,7 @@ async def live(websocket: WebSocket, bench: str) -> None:
     if user is None:
         await websocket.close(code=4401, reason="not logged in")
         return
-    if not BENCH_RE.fullmatch(bench):
+    if not c.BENCH_RE.fullmatch(bench):
         await websocket.close(code=4400, reason="invalid bench name")
         return
     await websocket.accept()

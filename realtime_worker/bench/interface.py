@@ -69,15 +69,6 @@ class BenchFaultBit(IntEnum):
     EMERGENCY_STOP = 7
 
 
-class EcuParam(IntEnum):
-    """ICE-ECU parameter ids (DBC VAL_ of ParamId); the unit is in the name."""
-
-    IGNITION_OFFSET_DEG = 1
-    LAMBDA_TARGET = 2
-    IDLE_SPEED_TARGET_RPM = 3
-    REV_LIMIT_RPM = 4
-
-
 class ParamReason(IntEnum):
     """Why a parameter write was refused (DBC ReasonCode; TIMEOUT is local only)."""
 

@@ -24,7 +24,8 @@ from realtime_worker.bench.config import (
     DYNO_MAX_TORQUE_NM,
     RPM_TO_RAD_S,
 )
-from realtime_worker.bench.interface import EcuParam, ParamReason
+from realtime_worker.bench.interface import ParamReason
+from realtime_worker.contract.ecu_params import ECU_PARAMS, EcuParam
 
 LHV_GASOLINE_J_KG = 43.0e6
 AMBIENT_TEMP_K = 293.15
@@ -79,29 +80,7 @@ def lag_factor(dt_s: float, tau_s: float) -> float:
     return 1.0 - math.exp(-dt_s / tau_s)
 
 
-# --- ICE-ECU ------------------------------------------------------------------------------
-@dataclass(frozen=True, slots=True)
-class EcuParamSpec:
-    param: EcuParam
-    minimum: float
-    maximum: float
-    default: float
-    writable_while_running: bool
-
-
-ECU_PARAMS: dict[int, EcuParamSpec] = {
-    p.param.value: p
-    for p in (
-        EcuParamSpec(EcuParam.IGNITION_OFFSET_DEG, -10.0, 5.0, 0.0, True),
-        EcuParamSpec(EcuParam.LAMBDA_TARGET, 0.8, 1.2, 1.0, True),
-        # default = the vehicle configs' idle_speed_rpm (750): the same engine on both sides
-        EcuParamSpec(EcuParam.IDLE_SPEED_TARGET_RPM, 600.0, 1200.0, 750.0, True),
-        # A rev limiter change with the engine firing is refused, as real ECUs guard it.
-        EcuParamSpec(EcuParam.REV_LIMIT_RPM, 4000.0, 6800.0, 6500.0, False),
-    )
-}
-
-
+# --- ICE-ECU (its parameters: contract/ecu_params.py) ---------------------------------------
 @dataclass(slots=True)
 class Ecu:
     values: dict[int, float] = field(

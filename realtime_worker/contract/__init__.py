@@ -20,8 +20,8 @@ and every batch carries the schema hash (see ``benchmarks/telemetry_encoding.py`
 """
 
 from ._codec import VERSION, ContractError, ParamValue
+from .ids import BENCH_RE, RUN_ID_RE, new_run_id, validate_bench
 from .keys import (
-    BENCH_RE,
     PREFIX,
     RpcMethod,
     Topic,
@@ -36,7 +36,6 @@ from .keys import (
     schema_key,
     status_key,
     telemetry_key,
-    validate_bench,
     wildcard,
 )
 from .payloads import (
@@ -119,6 +118,7 @@ __all__ = [
     "RpcReply",
     "RpcRequest",
     "RunState",
+    "RUN_ID_RE",
     "Schema",
     "SetParamsArgs",
     "Severity",
@@ -147,6 +147,7 @@ __all__ = [
     "events_key",
     "make_request",
     "method_from_key",
+    "new_run_id",
     "parse_method",
     "reply_error",
     "reply_ok",

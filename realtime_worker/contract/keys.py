@@ -7,9 +7,9 @@ from enum import StrEnum
 from typing import Final
 
 from ._codec import ContractError
+from .ids import validate_bench
 
 PREFIX: Final = "hevbench"
-BENCH_RE: Final = re.compile(r"[a-z0-9_-]{1,32}")
 
 
 class Topic(StrEnum):
@@ -29,12 +29,6 @@ class RpcMethod(StrEnum):
     RESET = "reset"
     GET_PARAMS = "get_params"
     SET_PARAMS = "set_params"
-
-
-def validate_bench(bench: str) -> str:
-    if not isinstance(bench, str) or BENCH_RE.fullmatch(bench) is None:
-        raise ContractError(f"bench name {bench!r} must match {BENCH_RE.pattern}")
-    return bench
 
 
 def _key(bench: str, topic: Topic) -> str:

@@ -4,10 +4,8 @@ Boundary: the loop calls :meth:`Recorder.push` (one row per step, never blocks, 
 drops silently) and :meth:`Recorder.push_event`; a writer thread owns the file. Finalising
 and recovery (journal -> MDF4) run after the loop, never in it.
 
-Finalising (:func:`finalise_journal`, also what recovery runs) writes ``recording.mf4``, reads
-it back and compares it with the journal (:func:`verify_mdf`); the journal is removed only when
-they match and nothing was left out. Otherwise it stays next to the MDF4 and the report's
-``journal_kept`` says why; a second conversion can always be made from it.
+Finalising and recovery (journal -> verified MDF4) live in ``mdf_export``; this module holds the
+journal format, its writer and its reader.
 
 Journal layout (``data/runs/<run_id>/journal.bin``), all little-endian:
   file header: b"HEVJRNL1", u32 json_len, u32 crc32(json), json (channels, units, dt_s,
@@ -32,23 +30,23 @@ from __future__ import annotations
 
 import itertools
 import json
-import math
 import os
-import re
 import struct
 import threading
 import time
 import zlib
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field, replace
-from datetime import UTC, datetime
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Protocol
-from xml.etree import ElementTree
-from xml.sax.saxutils import escape
+from typing import TYPE_CHECKING, Any, BinaryIO, Protocol
 
 import numpy as np
+
+from realtime_worker.contract import RUN_ID_RE
+
+if TYPE_CHECKING:
+    from realtime_worker.runtime.mdf_export import FinaliseReport
 
 EventTuple = tuple[float, str, str]
 
@@ -61,11 +59,6 @@ _REC_CRC_OFFSET = 20
 TAG_ROWS = b"ROWS"
 TAG_EVTS = b"EVTS"
 _U32x2 = struct.Struct("<II")
-_RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
-# asammdf save(compression=...): 0 none, 1 deflate, 2 transposed deflate (MDF 4.10 DZ
-# blocks, which MDF4 viewers read). Transposed deflate: an NEDC at 1 kHz is 79 MB instead of
-# 557 MB for ~1.4x the finalise time (benchmarks/recording_size.py, docs/architecture.md).
-MDF_COMPRESSION = 2
 
 
 class ChannelLike(Protocol):
@@ -81,7 +74,7 @@ class JournalError(Exception):
 
 
 def run_dir_for(runs_root: Path, run_id: str) -> Path:
-    if not _RUN_ID.match(run_id):
+    if not isinstance(run_id, str) or RUN_ID_RE.fullmatch(run_id) is None:
         raise ValueError(f"invalid run id {run_id!r}: letters, digits, '_', '-', '.' only")
     return Path(runs_root) / run_id
 
@@ -97,11 +90,11 @@ def write_run_json(run_dir: Path, data: Mapping[str, Any]) -> Path:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, final)
-    _fsync_dir(run_dir)
+    fsync_dir(run_dir)
     return final
 
 
-def _fsync_dir(d: Path) -> None:
+def fsync_dir(d: Path) -> None:
     fd = os.open(d, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -272,7 +265,7 @@ class Recorder:
         self._f = self._file_factory(self.journal_path)
         self._f.write(MAGIC + _U32x2.pack(len(header), zlib.crc32(header)) + header)
         os.fsync(self._f.fileno())
-        _fsync_dir(self.run_dir)
+        fsync_dir(self.run_dir)
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
 
@@ -301,6 +294,8 @@ class Recorder:
     def finalise(self) -> FinaliseReport:
         """Journal -> ``recording.mf4``, verified; the journal goes once the MDF4 matches it
         and holds every row this writer wrote (after :meth:`close`)."""
+        from realtime_worker.runtime.mdf_export import finalise_journal  # it imports this module
+
         return finalise_journal(self.run_dir, expected_rows=self.stats.rows_written)
 
     # --- writer thread -------------------------------------------------------------------
@@ -363,7 +358,7 @@ class Recorder:
             st.bytes_written += len(rec)
 
 
-# --- reading, finalising, recovering --------------------------------------------------
+# --- reading -------------------------------------------------------------------------
 
 
 @dataclass(slots=True)
@@ -439,221 +434,3 @@ def iter_row_blocks(j: Journal) -> Iterator[np.ndarray]:
                 break
             pos += _REC.size + plen
             j.valid_end = pos
-
-
-@dataclass(frozen=True, slots=True)
-class FinaliseReport:
-    mdf_path: Path
-    rows: int
-    duration_s: float
-    events: int
-    dropped_bytes: int  # torn tail left out (0 after a clean close)
-    torn_reason: str
-    seconds: float  # wall time the conversion took
-    # why the journal was kept next to the MDF4; "" = removed, the MDF4 matched it
-    journal_kept: str = ""
-    verify_s: float = 0.0  # wall time of the verification (finalise_journal)
-
-
-def journal_to_mdf(journal_path: Path, mdf_path: Path, chunk_rows: int = 60_000,
-                   compression: int = MDF_COMPRESSION) -> FinaliseReport:
-    """Converts a journal (clean or torn) into one MDF4 channel group, written atomically.
-
-    Master channel ``time`` = row index x dt_s (exact, no accumulated float error); every
-    channel keeps its unit; state channels get a value-to-text conversion; events become
-    MDF4 marker events (name = kind, comment = text); run metadata goes into the header
-    comment as JSON. The journal is left as it is (see :func:`finalise_journal`).
-    """
-    return _convert(open_journal(journal_path), Path(mdf_path), chunk_rows, compression)
-
-
-def _value_to_text(pairs: Sequence[Sequence[Any]]) -> dict[str, Any] | None:
-    """asammdf conversion dict (an MDF4 value-to-text table) for (value, text) pairs; the raw
-    value stays what is stored, viewers show the text."""
-    if not pairs:
-        return None
-    conv: dict[str, Any] = {}
-    for i, (value, text) in enumerate(pairs):
-        conv[f"val_{i}"] = float(value)
-        conv[f"text_{i}"] = str(text).encode()
-    return conv
-
-
-def _convert(j: Journal, mdf_path: Path, chunk_rows: int, compression: int) -> FinaliseReport:
-    from asammdf import MDF, Signal  # heavy import, kept off the worker's start-up path
-    from asammdf.blocks import v4_constants as v4c
-    from asammdf.blocks.v4_blocks import EventBlock
-
-    t_start = time.perf_counter()
-    names = [c["name"] for c in j.header["channels"]]
-    units = [c["unit"] for c in j.header["channels"]]
-    # older journals have no comments and no value texts
-    comments = [str(c.get("comment", "")) for c in j.header["channels"]]
-    convs = [_value_to_text(c.get("value_texts", ())) for c in j.header["channels"]]
-    dt_s = float(j.header["dt_s"])
-    mdf = MDF(version="4.10")
-    rows = 0
-    appended = False
-    pending: list[np.ndarray] = []
-    pending_n = 0
-
-    def flush() -> None:
-        nonlocal rows, appended, pending, pending_n
-        if not pending:
-            return
-        block = np.concatenate(pending) if len(pending) > 1 else pending[0]
-        t = (rows + np.arange(block.shape[0], dtype=np.float64)) * dt_s
-        cols = [np.ascontiguousarray(block[:, i]) for i in range(block.shape[1])]
-        if not appended:
-            sigs = [Signal(c, t, name=n, unit=u, comment=cm, conversion=cv) for c, n, u, cm, cv
-                    in zip(cols, names, units, comments, convs, strict=True)]
-            mdf.append(sigs, comment="hevbench run channels")
-            appended = True
-        else:
-            mdf.extend(0, [(t, None)] + [(c, None) for c in cols])
-        rows += block.shape[0]
-        pending, pending_n = [], 0
-
-    for blk in iter_row_blocks(j):
-        pending.append(blk)
-        pending_n += blk.shape[0]
-        if pending_n >= chunk_rows:
-            flush()
-    flush()
-    if not appended:  # an empty run still yields a readable file with its channels
-        empty = np.zeros(0)
-        mdf.append([Signal(empty, empty, name=n, unit=u, comment=cm, conversion=cv)
-                    for n, u, cm, cv in zip(names, units, comments, convs, strict=True)])
-    for t_s, kind, text in j.events:
-        ev = EventBlock(event_type=v4c.EVENT_TYPE_MARKER, cause=v4c.EVENT_CAUSE_TOOL,
-                        sync_base=round(t_s * 1e9), sync_factor=1e-9)
-        ev.name = kind
-        ev.comment = text
-        mdf.events.append(ev)
-    meta = dict(j.header.get("metadata", {}))
-    meta.update(dt_s=dt_s, rows=rows, torn_reason=j.torn_reason)
-    mdf.header.start_time = datetime.fromtimestamp(_start_wall_s(j, rows * dt_s), UTC)
-    mdf.header.comment = (f"<HDcomment><TX>{escape(json.dumps(meta, default=str))}</TX>"
-                          "</HDcomment>")
-    tmp = mdf_path.with_name(f".{mdf_path.name}.tmp.mf4")
-    mdf.save(tmp, overwrite=True, compression=compression)
-    mdf.close()
-    os.replace(tmp, mdf_path)
-    _fsync_dir(mdf_path.parent)
-    return FinaliseReport(mdf_path, rows, rows * dt_s, len(j.events),
-                          j.file_size - j.valid_end, j.torn_reason,
-                          time.perf_counter() - t_start)
-
-
-def _start_wall_s(j: Journal, duration_s: float) -> float:
-    """When row 0 was recorded: the journal header's time, else the run metadata's (journals
-    written before start_wall_s existed), else the journal's last write minus its length.
-    Never the time of finalising, which is the end of the run or later."""
-    for value in (j.header.get("start_wall_s"),
-                  j.header.get("metadata", {}).get("started_wall_s")):
-        if isinstance(value, (int, float)) and value > 0:
-            return float(value)
-    return j.path.stat().st_mtime - duration_s
-
-
-def metadata_from_comment(hd_comment: str) -> dict[str, Any]:
-    """Run metadata back from an MDF header comment written by :func:`journal_to_mdf`."""
-    tx = ElementTree.fromstring(hd_comment).find("TX")
-    if tx is None or not tx.text:
-        raise JournalError("MDF header comment holds no run metadata")
-    data = json.loads(tx.text)
-    if not isinstance(data, dict):
-        raise JournalError("MDF header run metadata is not an object")
-    return data
-
-
-def verify_mdf(mdf_path: Path, j: Journal) -> str:
-    """What differs between the MDF4 and the journal it was made from ("" = nothing): the
-    file opens, holds every journal channel, as many samples as the journal has rows, the
-    master's first/last time is row 0's/the last row's, and the first and last sample of
-    every channel equal the journal's values (raw values, NaN equal to NaN)."""
-    from asammdf import MDF
-
-    names = [c["name"] for c in j.header["channels"]]
-    dt_s = float(j.header["dt_s"])
-    try:
-        with MDF(mdf_path) as mdf:
-            missing = [n for n in names if n not in mdf.channels_db]
-            if missing:
-                return f"MDF4 lacks channels {missing}"
-            if len(mdf.groups) != 1:
-                return f"MDF4 has {len(mdf.groups)} channel groups, expected 1"
-            count = int(mdf.groups[0].channel_group.cycles_nr)
-            if count != j.rows:
-                return f"MDF4 has {count} samples, the journal {j.rows} rows"
-            if j.rows == 0:
-                return ""
-            assert j.first_row is not None and j.last_row is not None
-            # one pass over the data: asammdf reads every fragment even for one record
-            sigs = mdf.select(names, raw=True, copy_master=False)  # one shared time array
-            for n, sig, first, last in zip(names, sigs, j.first_row, j.last_row, strict=True):
-                if len(sig.samples) != j.rows or len(sig.timestamps) != j.rows:
-                    return f"MDF4 channel {n} has {len(sig.samples)} samples, expected {j.rows}"
-                for at, want in ((0, first), (j.rows - 1, last)):
-                    t_want = at * dt_s
-                    if sig.timestamps[at] != t_want:
-                        return (f"MDF4 time at row {at} is {sig.timestamps[at]!r} s, "
-                                f"expected {t_want!r} s")
-                    got = float(sig.samples[at])
-                    if got != want and not (math.isnan(got) and math.isnan(want)):
-                        return (f"MDF4 channel {n} row {at} is {got!r}, the journal's "
-                                f"{float(want)!r}")
-    except Exception as exc:  # noqa: BLE001 - any failure to read is a failed verification
-        return f"MDF4 does not read back: {type(exc).__name__}: {exc}"
-    return ""
-
-
-def finalise_journal(run_dir: Path, expected_rows: int | None = None,
-                     compression: int = MDF_COMPRESSION) -> FinaliseReport:
-    """Journal -> ``recording.mf4``, then verified (:func:`verify_mdf`); the journal is removed
-    only when the MDF4 matches it, no torn tail was left out and (if given) it holds
-    ``expected_rows`` rows. Otherwise it stays and ``journal_kept`` says why."""
-    run_dir = Path(run_dir)
-    journal_path = run_dir / JOURNAL_NAME
-    j = open_journal(journal_path)
-    rep = _convert(j, run_dir / MDF_NAME, 60_000, compression)
-    t0 = time.perf_counter()
-    problem = verify_mdf(rep.mdf_path, j)
-    if problem:
-        kept = f"MDF4 not verified: {problem}"
-    elif j.torn_reason:
-        kept = f"torn tail of {rep.dropped_bytes} bytes left out of the MDF4 ({j.torn_reason})"
-    elif expected_rows is not None and j.rows != expected_rows:
-        kept = f"the journal holds {j.rows} rows, the writer wrote {expected_rows}"
-    else:
-        kept = ""
-        journal_path.unlink()
-        _fsync_dir(run_dir)
-    return replace(rep, journal_kept=kept, verify_s=time.perf_counter() - t0)
-
-
-def recover(run_dir: Path) -> FinaliseReport:
-    """Turns the journal a crashed worker left into ``recording.mf4`` (torn tail dropped; the
-    journal stays when anything was dropped or the MDF4 does not verify)."""
-    return finalise_journal(run_dir)
-
-
-def recover_all(runs_root: Path) -> dict[Path, FinaliseReport | str]:
-    """What the worker runs at start: every unfinalised journal into MDF4. A journal that
-    cannot be read at all is reported (the reason string) and left untouched."""
-    out: dict[Path, FinaliseReport | str] = {}
-    for d in find_unfinalised(runs_root):
-        try:
-            out[d] = recover(d)
-        except JournalError as exc:
-            out[d] = str(exc)
-    return out
-
-
-def find_unfinalised(runs_root: Path) -> list[Path]:
-    """Run directories with a journal but no recording: what the next start recovers."""
-    root = Path(runs_root)
-    if not root.is_dir():
-        return []
-    return sorted(d for d in root.iterdir()
-                  if (d / JOURNAL_NAME).is_file() and not (d / MDF_NAME).exists())

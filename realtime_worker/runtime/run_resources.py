@@ -5,16 +5,12 @@ the cycle, creating the Simulation, parameter store, limit monitor and recorder;
 loop: closing the journal, MDF4 finalisation and run.json. Errors in a start request raise
 ``ValueError`` with a message naming the problem, before anything was created on disk.
 
-Cycle argument: a built-in name (``nedc``), an absolute CSV path, or either with a slice
-suffix ``@start:end`` in seconds (``wltc_class3b@0:120``): the trace between the two times,
-shifted to start at 0.
+The vehicle and the cycle of a start request are resolved by ``setup.run_inputs``.
 """
 
 from __future__ import annotations
 
 import json
-import re
-import secrets
 import time
 from array import array
 from dataclasses import dataclass, field
@@ -22,24 +18,17 @@ from pathlib import Path
 from typing import Any
 
 from realtime_worker import contract as c
-from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.io.map_files import MapFileError
-from realtime_worker.io.vehicle_files import (
-    VEHICLES_DIR,
-    VehicleConfigError,
-    load_vehicle,
-    read_vehicle,
-    vehicle_path,
-)
+from realtime_worker.io.vehicle_files import VehicleConfigError, read_vehicle, vehicle_path
 from realtime_worker.model.cycles import Cycle, CycleError
-from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.results import RunSummary, completion_pct
 from realtime_worker.model.simulation import Simulation
 from realtime_worker.runtime.bench_config import BenchConfig
 from realtime_worker.runtime.limits import LimitMonitor
 from realtime_worker.runtime.loop import Loop, LoopStatsSnapshot, Mode
+from realtime_worker.runtime.mdf_export import FinaliseReport
 from realtime_worker.runtime.param_store import Ack, ParamStore
-from realtime_worker.runtime.recorder import FinaliseReport, Recorder, run_dir_for, write_run_json
+from realtime_worker.runtime.recorder import Recorder, run_dir_for, write_run_json
 from realtime_worker.runtime.run_tables import (
     ALL_CHANNELS,
     apply_to_model,
@@ -50,8 +39,8 @@ from realtime_worker.runtime.run_tables import (
 from realtime_worker.runtime.supervisor import RunState
 from realtime_worker.runtime.transport import PendingCommand
 from realtime_worker.setup.build import FmuLink, build_simulation, check_fmu_realtime, ice_choice
+from realtime_worker.setup.run_inputs import cached_vehicle, resolve_cycle
 
-_SLICE_RE = re.compile(r"^(?P<name>.+)@(?P<a>\d+(\.\d+)?):(?P<b>\d+(\.\d+)?)$")
 _MODES = {c.Pace.REALTIME: Mode.REALTIME, c.Pace.ACCELERATED: Mode.ACCELERATED,
           c.Pace.OFFLINE: Mode.OFFLINE}
 
@@ -163,47 +152,6 @@ class RunCtx:
         return report
 
 
-def resolve_cycle(arg: str) -> Cycle:
-    m = _SLICE_RE.match(arg)
-    if m is None:
-        return load_cycle(arg)
-    base = load_cycle(m["name"])
-    a, b = float(m["a"]), float(m["b"])
-    t0, t1 = base.time_s[0], base.time_s[-1]
-    if not t0 <= a < b <= t1:
-        raise CycleError(f"cycle slice {arg!r}: need {t0:g} <= start < end <= {t1:g} s")
-    ts = [a] + [t for t in base.time_s if a < t < b] + [b]
-    grade = None if base.grade_rad is None else [base.grade_at(t) for t in ts]
-    return Cycle(f"{base.name}@{a:g}:{b:g}", [t - a for t in ts],
-                 [base.speed_at(t) for t in ts], grade)
-
-
-_VEHICLES: dict[Path, tuple[float, VehicleParams]] = {}
-
-
-def cached_vehicle(path: Path) -> VehicleParams:
-    """Vehicles are read once (0.3-0.7 s each with their maps) and again only when the file
-    changed, so a start request is answered well within the backend's rpc timeout."""
-    mtime = path.stat().st_mtime
-    hit = _VEHICLES.get(path)
-    if hit is not None and hit[0] == mtime:
-        return hit[1]
-    vp = load_vehicle(path)
-    _VEHICLES[path] = (mtime, vp)
-    return vp
-
-
-def preload_vehicles() -> list[str]:
-    """Load every configs/vehicles/*.yaml at worker start; returns the problems found."""
-    problems = []
-    for p in sorted(VEHICLES_DIR.glob("*.yaml")):
-        try:
-            cached_vehicle(p)
-        except (VehicleConfigError, MapFileError, OSError) as exc:
-            problems.append(f"{p.name}: {exc}")
-    return problems
-
-
 def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamStore,
               overrides: dict[str, Any]) -> RunCtx:
     """Everything for a run; raises ValueError (nothing written) on a bad request."""
@@ -219,8 +167,7 @@ def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamS
                             args.hot_start)
     except (VehicleConfigError, CycleError, MapFileError, OSError) as exc:
         raise ValueError(str(exc)) from None
-    run_id = args.run_id or (f"{cfg.bench}-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"
-                             f"-{secrets.token_hex(3)}")
+    run_id = args.run_id or c.new_run_id(cfg.bench)
     run_dir = run_dir_for(runs_dir, run_id)  # ValueError on a bad id
     if run_dir.exists():
         raise ValueError(f"run id {run_id!r} already used ({run_dir} exists)")

@@ -15,8 +15,7 @@ from dataclasses import replace
 from typing import Any
 
 from realtime_worker import contract as c
-from realtime_worker.bench.interface import EcuParam
-from realtime_worker.bench.virtual_plant import ECU_PARAMS
+from realtime_worker.contract.ecu_params import ECU_PARAMS, EcuParam
 from realtime_worker.model.simulation import CHANNELS, Channel, Simulation
 from realtime_worker.runtime.param_store import Ack, ParamDef, ParamGroup, ParamType, Value
 
@@ -82,20 +81,9 @@ _DRIVER = {
     "ki_n_per_m": ("N/m", "driver model: integral gain on the speed error"),
     "kd_n_s_per_m": ("N*s/m", "driver model: derivative gain on the speed error"),
 }
-# ICE-ECU calibration labels: bounds are the ECU's (the ECU refuses beyond them as well).
-ECU_NAMES: dict[str, EcuParam] = {
-    "ice_ecu_ignition_offset_deg": EcuParam.IGNITION_OFFSET_DEG,
-    "ice_ecu_lambda_target": EcuParam.LAMBDA_TARGET,
-    "ice_ecu_idle_speed_target_rpm": EcuParam.IDLE_SPEED_TARGET_RPM,
-    "ice_ecu_rev_limit_rpm": EcuParam.REV_LIMIT_RPM,
-}
-# name: (unit, description), sent to the engine's ECU over CAN
-_ECU = {
-    "ice_ecu_ignition_offset_deg": ("deg", "ICE-ECU: ignition timing offset from the base map"),
-    "ice_ecu_lambda_target": ("1", "ICE-ECU: air-fuel ratio target (1 = stoichiometric)"),
-    "ice_ecu_idle_speed_target_rpm": ("rpm", "ICE-ECU: idle speed target"),
-    "ice_ecu_rev_limit_rpm": ("rpm", "ICE-ECU: rev limiter (frozen while the engine fires)"),
-}
+# ICE-ECU calibration labels (contract/ecu_params.py), sent to the engine's ECU over CAN:
+# bounds are the ECU's (the ECU refuses beyond them as well).
+ECU_NAMES: dict[str, EcuParam] = {spec.name: spec.param for spec in ECU_PARAMS.values()}
 
 
 def param_defs(sim: Simulation) -> list[ParamDef]:
@@ -115,13 +103,11 @@ def param_defs(sim: Simulation) -> list[ParamDef]:
         out.append(ParamDef(name=f"driver_{name}", type=ParamType.FLOAT, unit=unit, lo=0.0,
                             hi=max(10.0 * v, 1.0), default=v, live=True,
                             group=ParamGroup.DRIVER, description=text))
-    for name, pid in ECU_NAMES.items():
-        spec = ECU_PARAMS[pid.value]
-        unit, text = _ECU[name]
-        out.append(ParamDef(name=name, type=ParamType.FLOAT, unit=unit, lo=spec.minimum,
-                            hi=spec.maximum, default=spec.default,
+    for spec in ECU_PARAMS.values():
+        out.append(ParamDef(name=spec.name, type=ParamType.FLOAT, unit=spec.unit,
+                            lo=spec.minimum, hi=spec.maximum, default=spec.default,
                             live=spec.writable_while_running, group=ParamGroup.ICE_ECU,
-                            description=text))
+                            description=spec.description))
     return out
 
 

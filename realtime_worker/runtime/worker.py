@@ -59,9 +59,9 @@ from realtime_worker.runtime.loop import (
     setup_realtime,
     teardown_realtime,
 )
+from realtime_worker.runtime.mdf_export import recover_all
 from realtime_worker.runtime.param_store import ParamStore
-from realtime_worker.runtime.recorder import recover_all
-from realtime_worker.runtime.run_resources import RunCtx, mark_recovered, preload_vehicles
+from realtime_worker.runtime.run_resources import RunCtx, mark_recovered
 from realtime_worker.runtime.run_tables import (
     ALL_CHANNELS,
     param_defs,
@@ -70,6 +70,7 @@ from realtime_worker.runtime.run_tables import (
 )
 from realtime_worker.runtime.supervisor import Command, RunState, Supervisor
 from realtime_worker.runtime.transport import CommandMailbox, WorkerTransport
+from realtime_worker.setup.run_inputs import preload_vehicles
 
 log = logging.getLogger(__name__)
 S = RunState

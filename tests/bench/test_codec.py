@@ -16,7 +16,8 @@ from realtime_worker.bench.codec import (
     crc8_sae_j1850,
     frame_checksum,
 )
-from realtime_worker.bench.interface import EcuParam, ParamReason
+from realtime_worker.bench.interface import ParamReason
+from realtime_worker.contract.ecu_params import EcuParam
 
 # Hand-picked physical values per frame (DBC units) and the resolution they must survive.
 VALUES = {

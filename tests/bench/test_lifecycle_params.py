@@ -11,11 +11,11 @@ from realtime_worker.bench.config import BenchLinkConfig, WatchdogConfig
 from realtime_worker.bench.interface import (
     BenchCommandError,
     BenchStateError,
-    EcuParam,
     InterfaceState,
     ParamAck,
     ParamReason,
 )
+from realtime_worker.contract.ecu_params import EcuParam
 from tests.bench.conftest import Rig, cmd
 
 

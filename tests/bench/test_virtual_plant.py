@@ -7,7 +7,7 @@ import math
 import pytest
 
 from realtime_worker.bench.config import RPM_TO_RAD_S
-from realtime_worker.bench.interface import EcuParam, ParamReason
+from realtime_worker.bench.interface import ParamReason
 from realtime_worker.bench.virtual_plant import (
     AMBIENT_TEMP_K,
     LHV_GASOLINE_J_KG,
@@ -18,6 +18,7 @@ from realtime_worker.bench.virtual_plant import (
     EngineCurves,
     EngineParams,
 )
+from realtime_worker.contract.ecu_params import EcuParam
 
 DT_S = 0.001
 W0 = 2000.0 * RPM_TO_RAD_S

@@ -24,18 +24,20 @@ from asammdf import MDF
 from realtime_worker.model.gearbox import ShiftPhase
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.simulation import state_names
-from realtime_worker.runtime import recorder as recorder_mod
+from realtime_worker.runtime import mdf_export
+from realtime_worker.runtime.mdf_export import (
+    find_unfinalised,
+    journal_to_mdf,
+    metadata_from_comment,
+    recover,
+    recover_all,
+)
 from realtime_worker.runtime.recorder import (
     JOURNAL_NAME,
     MDF_NAME,
     JournalError,
     Recorder,
-    find_unfinalised,
-    journal_to_mdf,
-    metadata_from_comment,
     open_journal,
-    recover,
-    recover_all,
     run_dir_for,
     write_run_json,
 )
@@ -265,13 +267,13 @@ def test_journal_kept_when_the_mdf4_does_not_verify(tmp_path: Path,
                                                     fault, reason) -> None:  # type: ignore[no-untyped-def]
     """The MDF4 is damaged on disk between writing and verifying: the journal stays and the
     report names the difference; the journal still converts to a good MDF4."""
-    real_verify = recorder_mod.verify_mdf
+    real_verify = mdf_export.verify_mdf
 
     def damaged_then_verified(mdf_path: Path, j):  # type: ignore[no-untyped-def]
         fault(mdf_path)
         return real_verify(mdf_path, j)
 
-    monkeypatch.setattr(recorder_mod, "verify_mdf", damaged_then_verified)
+    monkeypatch.setattr(mdf_export, "verify_mdf", damaged_then_verified)
     rec = Recorder(tmp_path / "r", CHANS, dt_s=0.001, block_rows=100, queue_rows=10_000)
     rec.start()
     for k in range(1200):
@@ -288,7 +290,7 @@ def test_journal_kept_when_the_mdf4_does_not_verify(tmp_path: Path,
 
 def test_journal_kept_when_it_misses_rows_the_writer_wrote(tmp_path: Path) -> None:
     run = _write_journal(tmp_path, 500)
-    rep = recorder_mod.finalise_journal(run, expected_rows=600)
+    rep = mdf_export.finalise_journal(run, expected_rows=600)
     assert rep.journal_kept == "the journal holds 500 rows, the writer wrote 600"
     assert (run / JOURNAL_NAME).exists()
 

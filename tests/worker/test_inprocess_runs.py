@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from collections.abc import Iterator
@@ -22,8 +23,7 @@ from asammdf import MDF
 from realtime_worker import contract as c
 from realtime_worker.model.gearbox import ShiftPhase
 from realtime_worker.model.hev_ecu import HevMode
-from realtime_worker.runtime import recorder
-from realtime_worker.runtime import run_resources as run_setup
+from realtime_worker.runtime import mdf_export, run_resources
 from tests.worker.conftest import inprocess_worker, wait_until
 
 
@@ -88,11 +88,11 @@ class _SlowJournal:
 
 def test_offline_run_waits_for_a_slow_writer(tmp_path: Path, cycle_csv: Path,
                                              monkeypatch: pytest.MonkeyPatch) -> None:
-    class SlowRecorder(run_setup.Recorder):  # type: ignore[misc,name-defined]
+    class SlowRecorder(run_resources.Recorder):  # type: ignore[misc,name-defined]
         def __init__(self, *a: Any, **k: Any) -> None:
             super().__init__(*a, **k, file_factory=_SlowJournal)
 
-    monkeypatch.setattr(run_setup, "Recorder", SlowRecorder)
+    monkeypatch.setattr(run_resources, "Recorder", SlowRecorder)
     with _worker(tmp_path, recorder={"queue_rows": 100, "block_rows": 1}) as w:
         _run(w, cycle_csv, "slow", pace="offline")
         r = w.last_run
@@ -146,8 +146,7 @@ def test_an_edit_is_logged_once_and_said_to_stay_in_force(tmp_path: Path,
 
 def test_ice_ecu_refusal_over_can_leaves_the_old_value_in_force(
         tmp_path: Path, cycle_csv: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from realtime_worker.bench import virtual_plant as vp
-    from realtime_worker.bench.interface import EcuParam
+    from realtime_worker.contract.ecu_params import ECU_PARAMS, EcuParam
 
     with _worker(tmp_path) as w:
         rep = w.mailbox(c.make_request("start", {"cycle": str(cycle_csv), "run_id": "ecu",
@@ -158,9 +157,9 @@ def test_ice_ecu_refusal_over_can_leaves_the_old_value_in_force(
         # from now on this ECU refuses lambda targets above 1.02 (the worker's definitions,
         # made at run start, still allow 0.8..1.2): the refusal comes over CAN, after the
         # worker accepted and applied the edit
-        lam = vp.ECU_PARAMS[EcuParam.LAMBDA_TARGET.value]
-        monkeypatch.setitem(vp.ECU_PARAMS, EcuParam.LAMBDA_TARGET.value,
-                            vp.EcuParamSpec(lam.param, lam.minimum, 1.02, lam.default, True))
+        lam = ECU_PARAMS[EcuParam.LAMBDA_TARGET.value]
+        monkeypatch.setitem(ECU_PARAMS, EcuParam.LAMBDA_TARGET.value,
+                            dataclasses.replace(lam, maximum=1.02))
         old = w.store.get("ice_ecu_lambda_target")
         rep = w.mailbox(c.make_request("set_params",
                                        {"values": {"ice_ecu_lambda_target": 1.1}}))
@@ -200,14 +199,14 @@ def test_journal_kept_and_said_when_the_recording_does_not_verify(
         tmp_path: Path, cycle_csv: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The MDF4 is damaged between writing and verifying (truncated on disk): the journal
     stays, run.json names the reason and the operator gets a warning event for the run."""
-    real_verify = recorder.verify_mdf
+    real_verify = mdf_export.verify_mdf
 
     def truncated_then_verified(mdf_path: Path, j: Any) -> str:
         with open(mdf_path, "r+b") as f:
             f.truncate(mdf_path.stat().st_size // 2)
         return real_verify(mdf_path, j)
 
-    monkeypatch.setattr(recorder, "verify_mdf", truncated_then_verified)
+    monkeypatch.setattr(mdf_export, "verify_mdf", truncated_then_verified)
     events: list[Any] = []
     with _worker(tmp_path, events) as w:
         _run(w, cycle_csv, "damaged", pace="offline")
@@ -220,5 +219,5 @@ def test_journal_kept_and_said_when_the_recording_does_not_verify(
     assert len(warn) == 1 and warn[0].severity is c.Severity.WARNING
     assert warn[0].run_id == "damaged" and kept in warn[0].text
     # nothing is lost: the kept journal converts to a complete recording
-    rep = recorder.journal_to_mdf(run_dir / "journal.bin", tmp_path / "again.mf4")
+    rep = mdf_export.journal_to_mdf(run_dir / "journal.bin", tmp_path / "again.mf4")
     assert rep.rows == 24_000 and rep.torn_reason == ""

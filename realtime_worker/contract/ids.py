@@ -1,0 +1,31 @@
+"""Bench names and run ids: the one definition of each (no I/O).
+
+Both end up in zenoh key segments, folder names and URLs, so each has a small alphabet:
+- a bench name matches ``[a-z0-9_-]{1,32}`` (the bench file's ``bench``, the key chunk);
+- a run id matches ``[A-Za-z0-9][A-Za-z0-9_.-]{0,127}``; the backend or the worker makes one
+  with :func:`new_run_id`: ``<bench>-<UTC start, yyyymmddTHHMMSS>-<6 hex digits>``.
+"""
+
+from __future__ import annotations
+
+import re
+import secrets
+import time
+from typing import Final
+
+from ._codec import ContractError
+
+BENCH_RE: Final = re.compile(r"[a-z0-9_-]{1,32}")
+RUN_ID_RE: Final = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
+
+
+def validate_bench(bench: str) -> str:
+    if not isinstance(bench, str) or BENCH_RE.fullmatch(bench) is None:
+        raise ContractError(f"bench name {bench!r} must match {BENCH_RE.pattern}")
+    return bench
+
+
+def new_run_id(bench: str, now_s: float | None = None) -> str:
+    """A fresh run id for ``bench``, sortable by its start time (``now_s``: UTC epoch s)."""
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now_s))
+    return f"{validate_bench(bench)}-{stamp}-{secrets.token_hex(3)}"
