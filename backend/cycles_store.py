@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from realtime_worker.contract.units import KMH_PER_MPS
+
 
 class CycleInvalid(ValueError):
     def __init__(self, errors: list[tuple[int, str]]) -> None:
@@ -90,7 +92,7 @@ def _validate(text: str) -> dict[str, Any]:
 
 
 def _stats(times: list[float], speeds_kmh: list[float]) -> dict[str, Any]:
-    distance_m = sum((t1 - t0) * (v0 + v1) / 2 / 3.6 for t0, t1, v0, v1 in
+    distance_m = sum((t1 - t0) * (v0 + v1) / 2 / KMH_PER_MPS for t0, t1, v0, v1 in
                      zip(times, times[1:], speeds_kmh, speeds_kmh[1:], strict=False))
     return {"n_samples": len(times), "duration_s": times[-1] - times[0],
             "distance_km": distance_m / 1000.0, "v_max_kmh": max(speeds_kmh),

@@ -110,11 +110,11 @@ def worker_ports(cmd: Sequence[str]) -> list[tuple[str, int, str]]:
     args = list(cmd)
     listen: list[str] = [args[i + 1] for i, a in enumerate(args[:-1]) if a == "--zenoh-listen"]
     if not listen and "--config" in args[:-1]:
-        from realtime_worker.runtime.bench_config import BenchConfigError, load_bench_config
+        from realtime_worker.io.zenoh_config import bench_file_endpoints
 
         try:
-            listen = list(load_bench_config(args[args.index("--config") + 1]).zenoh.listen)
-        except (BenchConfigError, OSError, ValueError):
+            listen = list(bench_file_endpoints(args[args.index("--config") + 1]).listen)
+        except (OSError, ValueError):
             return []  # the worker itself reports a bad config, with its own message
     out: list[tuple[str, int, str]] = []
     for ep in listen:

@@ -100,15 +100,16 @@ def main() -> None:
 def _bench_loop(cycles: int) -> None:
     """One worker cycle against the virtual bench: read, write, bench service."""
     from realtime_worker.bench.can_bench import CanBench
-    from realtime_worker.bench.config import RPM_TO_RAD_S, BenchLinkConfig
+    from realtime_worker.bench.config import BenchLinkConfig
     from realtime_worker.bench.interface import BenchCommand
     from realtime_worker.bench.virtual_bench import VirtualBench
+    from realtime_worker.contract.units import RAD_S_PER_RPM
 
     bench = CanBench()
     bench.configure(BenchLinkConfig(channel="bench-loop"))
     virtual = VirtualBench("bench-loop", seed=1)
     bench.activate()
-    command = BenchCommand(2000 * RPM_TO_RAD_S, 0.3, True)
+    command = BenchCommand(2000 * RAD_S_PER_RPM, 0.3, True)
     costs: dict[str, list[float]] = {"read": [], "write": [], "service": []}
     for k in range(cycles):
         t = k * 0.001

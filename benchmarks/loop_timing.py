@@ -25,11 +25,11 @@ from array import array
 from dataclasses import dataclass
 from pathlib import Path
 
+from realtime_worker.contract import Pace
 from realtime_worker.runtime.loop import (
     LATENESS_LABELS,
     Loop,
     LoopConfig,
-    Mode,
     RealtimeConfig,
     setup_realtime,
     teardown_realtime,
@@ -81,7 +81,7 @@ def run_once(seconds: float, busy_us: float, fifo: bool, recorder: bool,
     session = setup_realtime(rt)
     loop = Loop(
         _busy_step(int(busy_us * 1000), rec),
-        LoopConfig(dt_s=0.001, mode=Mode.REALTIME, realtime=rt), lateness_trace=trace,
+        LoopConfig(dt_s=0.001, mode=Pace.REALTIME, realtime=rt), lateness_trace=trace,
     )
     steal0 = _steal_ms()
     try:

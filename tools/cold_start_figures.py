@@ -24,6 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from realtime_worker.contract.units import ZERO_C_K  # noqa: E402
 from realtime_worker.io.cycle_files import load_cycle  # noqa: E402
 from realtime_worker.io.vehicle_files import VEHICLES_DIR, load_vehicle, read_vehicle  # noqa: E402
 from realtime_worker.model.cycles import Cycle  # noqa: E402
@@ -41,7 +42,7 @@ def _run(cfg: Path, cycle: Cycle, hot: bool, soak_c: float | None, ambient_c: fl
     choice = ice_choice(read_vehicle(cfg), "thermal", hot=hot,
                         start_temp_c=None if hot else soak_c)
     if ambient_c is not None:
-        choice = replace(choice, ambient_k=ambient_c + 273.15)
+        choice = replace(choice, ambient_k=ambient_c + ZERO_C_K)
     sim, _ = build_simulation(vp or load_vehicle(cfg), cycle, DT_S, choice)
     while not sim.finished and (stop_at_m is None or sim.distance_m < stop_at_m):
         sim.step()
@@ -54,7 +55,7 @@ def _line(name: str, cold: Simulation, hot: Simulation) -> str:
     lo = f"{th.light_off_s:.1f} s" if math.isfinite(th.light_off_s) else "-"
     oil, oil_hot = cold.gearbox_oil, hot.gearbox_oil
     assert oil is not None and oil_hot is not None
-    gb = (f" | gearbox oil {oil.temp_k - 273.15:.1f} degC at the end, cold extra loss "
+    gb = (f" | gearbox oil {oil.temp_k - ZERO_C_K:.1f} degC at the end, cold extra loss "
           f"{oil.extra_loss_j / 1e3:.1f} kJ (hot run {oil_hot.extra_loss_j / 1e3:.1f} kJ)")
     return (f"{name}: {cold.fuel_kg / hot.fuel_kg - 1.0:+.4f}  cold {cold.fuel_kg * 1e3:.1f} g "
             f"hot {hot.fuel_kg * 1e3:.1f} g | enrichment {th.enrichment_fuel_kg * 1e3:.1f} g, "

@@ -19,7 +19,7 @@ from typing import Any
 import can
 
 from realtime_worker.bench.codec import BenchCodec, DecodedFrame
-from realtime_worker.bench.config import RPM_TO_RAD_S, BenchLinkConfig
+from realtime_worker.bench.config import BenchLinkConfig
 from realtime_worker.bench.interface import (
     BenchCommand,
     BenchFaultBit,
@@ -32,9 +32,8 @@ from realtime_worker.bench.interface import (
     ParamReason,
 )
 from realtime_worker.bench.watchdog import Alarm, AlarmCode, AlarmSeverity, BenchWatchdog
+from realtime_worker.contract.units import RAD_S_PER_RPM, RPM_PER_RAD_S, ZERO_C_K
 
-KELVIN_OFFSET = 273.15
-RAD_S_TO_RPM = 1.0 / RPM_TO_RAD_S
 _NAN = math.nan
 
 MECH, THERMAL, EXHAUST, PRESSURE, STATUS, ACK = (
@@ -209,11 +208,11 @@ class CanBench(BenchInterface):
         return BenchMeasurement(
             t_s=t_s,
             torque_nm=mech["IceTorque"] if mech else _NAN,
-            speed_rad_s=mech["IceSpeed"] * RPM_TO_RAD_S if mech else _NAN,
-            coolant_temp_k=thermal["CoolantTemp"] + KELVIN_OFFSET if thermal else _NAN,
-            oil_temp_k=thermal["OilTemp"] + KELVIN_OFFSET if thermal else _NAN,
+            speed_rad_s=mech["IceSpeed"] * RAD_S_PER_RPM if mech else _NAN,
+            coolant_temp_k=thermal["CoolantTemp"] + ZERO_C_K if thermal else _NAN,
+            oil_temp_k=thermal["OilTemp"] + ZERO_C_K if thermal else _NAN,
             fuel_flow_kg_s=thermal["FuelMassFlow"] / 3600.0 if thermal else _NAN,
-            exhaust_temp_k=exhaust["ExhaustTemp"] + KELVIN_OFFSET if exhaust else _NAN,
+            exhaust_temp_k=exhaust["ExhaustTemp"] + ZERO_C_K if exhaust else _NAN,
             nox_ppm=exhaust["NoxConcentration"] if exhaust else _NAN,
             lambda_=exhaust["Lambda"] if exhaust else _NAN,
             manifold_pressure_pa=pressure["ManifoldPressure"] * 1e3 if pressure else _NAN,
@@ -236,7 +235,7 @@ class CanBench(BenchInterface):
         self._send(
             "MODEL_CMD",
             {
-                "DynoSpeedSetpoint": command.dyno_speed_rad_s * RAD_S_TO_RPM,
+                "DynoSpeedSetpoint": command.dyno_speed_rad_s * RPM_PER_RAD_S,
                 "PedalSetpoint": command.pedal_0_1 * 100.0,
                 "IceEnable": 1 if command.ice_enable else 0,
                 "BenchMode": int(BenchMode.TRACK),

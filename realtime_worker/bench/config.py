@@ -6,16 +6,15 @@ of this shape; the loop converts it once into plain attributes (``CanBench.confi
 
 from __future__ import annotations
 
-import math
 from enum import StrEnum
 from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from realtime_worker.bench.codec import DEFAULT_DBC_PATH
+from realtime_worker.contract.units import RAD_S_PER_RPM
 
-RPM_TO_RAD_S = math.pi / 30.0
-DYNO_MAX_SPEED_RAD_S = 10_000.0 * RPM_TO_RAD_S  # paper, section 2.2: 10,000 rpm
+DYNO_MAX_SPEED_RAD_S = 10_000.0 * RAD_S_PER_RPM  # paper, section 2.2: 10,000 rpm
 DYNO_MAX_TORQUE_NM = 450.0  # paper, section 2.2: 450 Nm
 
 

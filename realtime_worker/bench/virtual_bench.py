@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 import can
 
 from realtime_worker.bench.codec import DEFAULT_DBC_PATH, BenchCodec
-from realtime_worker.bench.config import RPM_TO_RAD_S
 from realtime_worker.bench.interface import BenchFaultBit, BenchMode, BenchState
 from realtime_worker.bench.virtual_plant import (
     AMBIENT_PRESSURE_PA,
@@ -39,8 +38,8 @@ from realtime_worker.bench.virtual_plant import (
     EngineParams,
     noisy,
 )
+from realtime_worker.contract.units import RAD_S_PER_RPM, ZERO_C_K
 
-KELVIN_OFFSET = 273.15
 MAX_SUBSTEP_S = 0.001
 _OVERSPEED_FACTOR = 1.02
 _CORRUPT_LIMIT = 5  # consecutive corrupt model frames -> safe stop
@@ -137,7 +136,7 @@ class VirtualBench:
             if frame.name == "MODEL_CMD":
                 self.corrupt_in_a_row = 0
                 self.last_cmd_s = t_s
-                self.cmd_speed_rad_s = v["DynoSpeedSetpoint"] * RPM_TO_RAD_S
+                self.cmd_speed_rad_s = v["DynoSpeedSetpoint"] * RAD_S_PER_RPM
                 self.cmd_pedal_0_1 = v["PedalSetpoint"] / 100.0
                 self.cmd_ice_enable = bool(v["IceEnable"])
                 self.mode = BenchMode(int(v["BenchMode"]))
@@ -160,7 +159,7 @@ class VirtualBench:
     def _supervise(self, t_s: float) -> None:
         if self.mode is BenchMode.STANDBY and self.state is not BenchState.TRACKING:
             if not (self.fault_bits >> BenchFaultBit.DYNO_OVERSPEED.value & 1) or (
-                self.dyno.speed_rad_s < 100.0 * RPM_TO_RAD_S
+                self.dyno.speed_rad_s < 100.0 * RAD_S_PER_RPM
             ):
                 self.fault_bits = 0  # STANDBY from the model acknowledges the faults
                 self.dyno.tripped = False
@@ -220,7 +219,7 @@ class VirtualBench:
     def _transmit(self, t_s: float) -> None:
         s, rng, p = self.engine.s, self.rng, self.engine.p
         speed_rpm = max(0.0, noisy(rng, self.dyno.speed_rad_s, p.speed_noise_rad_s)) / (
-            RPM_TO_RAD_S
+            RAD_S_PER_RPM
         )
         self._send("BENCH_ICE_MECH", {
             "IceTorque": noisy(rng, self.engine.torque_nm, p.torque_noise_nm),
@@ -229,14 +228,14 @@ class VirtualBench:
         })
         if self._due("BENCH_ICE_THERMAL", t_s):
             self._send("BENCH_ICE_THERMAL", {
-                "CoolantTemp": noisy(rng, s.coolant_temp_k, p.temp_noise_k) - KELVIN_OFFSET,
-                "OilTemp": noisy(rng, s.oil_temp_k, p.temp_noise_k) - KELVIN_OFFSET,
+                "CoolantTemp": noisy(rng, s.coolant_temp_k, p.temp_noise_k) - ZERO_C_K,
+                "OilTemp": noisy(rng, s.oil_temp_k, p.temp_noise_k) - ZERO_C_K,
                 "FuelMassFlow": max(0.0, s.fuel_flow_kg_s * 3600.0 * (
                     1.0 + rng.gauss(0.0, p.fuel_noise_rel))),
             })
         if self._due("BENCH_EXHAUST", t_s):
             self._send("BENCH_EXHAUST", {
-                "ExhaustTemp": s.exhaust_temp_k - KELVIN_OFFSET,
+                "ExhaustTemp": s.exhaust_temp_k - ZERO_C_K,
                 "NoxConcentration": max(0.0, s.nox_ppm),
                 "Lambda": min(6.0, max(0.5, s.lambda_)),
             })

@@ -19,13 +19,10 @@ import random
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from realtime_worker.bench.config import (
-    DYNO_MAX_SPEED_RAD_S,
-    DYNO_MAX_TORQUE_NM,
-    RPM_TO_RAD_S,
-)
+from realtime_worker.bench.config import DYNO_MAX_SPEED_RAD_S, DYNO_MAX_TORQUE_NM
 from realtime_worker.bench.interface import ParamReason
 from realtime_worker.contract.ecu_params import ECU_PARAMS, EcuParam
+from realtime_worker.contract.units import RAD_S_PER_RPM
 
 LHV_GASOLINE_J_KG = 43.0e6
 AMBIENT_TEMP_K = 293.15
@@ -36,7 +33,7 @@ AMBIENT_PRESSURE_PA = 101_325.0
 def full_load_torque_nm(speed_rad_s: float) -> float:
     """Analytic full-load curve: ramp to 250 Nm at 1500 rpm, flat to 3500 rpm, down to
     110 kW at 5000 rpm, constant 110 kW to 6000 rpm, then falling to 140 Nm at 6500 rpm."""
-    n = speed_rad_s / RPM_TO_RAD_S
+    n = speed_rad_s / RAD_S_PER_RPM
     p_max_w = 110e3
     if n <= 600.0:
         return 100.0
@@ -44,18 +41,18 @@ def full_load_torque_nm(speed_rad_s: float) -> float:
         return 100.0 + (250.0 - 100.0) * (n - 600.0) / 900.0
     if n <= 3500.0:
         return 250.0
-    t_5000 = p_max_w / (5000.0 * RPM_TO_RAD_S)
+    t_5000 = p_max_w / (5000.0 * RAD_S_PER_RPM)
     if n <= 5000.0:
         return 250.0 + (t_5000 - 250.0) * (n - 3500.0) / 1500.0
     if n <= 6000.0:
         return p_max_w / speed_rad_s
-    t_6000 = p_max_w / (6000.0 * RPM_TO_RAD_S)
+    t_6000 = p_max_w / (6000.0 * RAD_S_PER_RPM)
     return max(0.0, t_6000 + (140.0 - t_6000) * (n - 6000.0) / 500.0)
 
 
 def friction_torque_nm(speed_rad_s: float) -> float:
     """Friction + pumping of the fired engine: 10 Nm at standstill, 25 Nm at 6000 rpm."""
-    n = max(speed_rad_s, 0.0) / RPM_TO_RAD_S
+    n = max(speed_rad_s, 0.0) / RAD_S_PER_RPM
     return 10.0 + 15.0 * (n / 6000.0) ** 2
 
 
@@ -118,8 +115,8 @@ class EngineParams:
     tau_exhaust_s: float = 1.5  # exhaust gas + thermocouple
     tau_nox_s: float = 0.3  # NOx analyser response
     tau_lambda_s: float = 0.15  # lambda probe + transport
-    start_speed_rad_s: float = 250.0 * RPM_TO_RAD_S  # fires above this when enabled
-    stall_speed_rad_s: float = 200.0 * RPM_TO_RAD_S
+    start_speed_rad_s: float = 250.0 * RAD_S_PER_RPM  # fires above this when enabled
+    stall_speed_rad_s: float = 200.0 * RAD_S_PER_RPM
     eta_indicated: float = 0.38
     fuel_power_idle_w: float = 1500.0
     coolant_heat_share: float = 0.30
@@ -176,8 +173,8 @@ class Engine:
         friction = c.friction_nm(max(speed_rad_s, 0.0))
         if not self.s.running:
             # motored: friction drag, fading to 0 at standstill (no breakaway model)
-            return -friction * min(1.0, max(speed_rad_s, 0.0) / (50.0 * RPM_TO_RAD_S))
-        if speed_rad_s > self.ecu.get(EcuParam.REV_LIMIT_RPM) * RPM_TO_RAD_S:
+            return -friction * min(1.0, max(speed_rad_s, 0.0) / (50.0 * RAD_S_PER_RPM))
+        if speed_rad_s > self.ecu.get(EcuParam.REV_LIMIT_RPM) * RAD_S_PER_RPM:
             return -friction  # fuel cut
         return pedal_0_1 * (c.full_load_nm(speed_rad_s) + friction) - friction
 
@@ -202,7 +199,7 @@ class Engine:
         torque = s.torque_fast_nm + s.torque_boost_nm
         omega = max(speed_rad_s, 0.0)
         friction = c.friction_nm(omega)
-        fuel_cut = speed_rad_s > self.ecu.get(EcuParam.REV_LIMIT_RPM) * RPM_TO_RAD_S
+        fuel_cut = speed_rad_s > self.ecu.get(EcuParam.REV_LIMIT_RPM) * RAD_S_PER_RPM
         if s.running and not fuel_cut:
             lam_target = self.ecu.get(EcuParam.LAMBDA_TARGET)
             if pedal_0_1 > 0.9:  # full-load enrichment for component protection
@@ -245,7 +242,7 @@ class Engine:
         else:
             s.manifold_pressure_pa = AMBIENT_PRESSURE_PA
         # crank-driven oil pump: rises with speed up to the relief valve at 450 kPa
-        s.oil_pressure_pa = min(450e3, 400e3 * omega / (3000.0 * RPM_TO_RAD_S))
+        s.oil_pressure_pa = min(450e3, 400e3 * omega / (3000.0 * RAD_S_PER_RPM))
 
 
 # --- dynamometer --------------------------------------------------------------------------
@@ -255,7 +252,7 @@ class DynoParams:
     natural_freq_rad_s: float = 40.0  # speed loop, critically damped
     max_torque_nm: float = DYNO_MAX_TORQUE_NM
     max_speed_rad_s: float = DYNO_MAX_SPEED_RAD_S
-    safe_ramp_rad_s2: float = 3000.0 * RPM_TO_RAD_S  # own ramp-down when the model is gone
+    safe_ramp_rad_s2: float = 3000.0 * RAD_S_PER_RPM  # own ramp-down when the model is gone
 
     @property
     def kp_nm_s_rad(self) -> float:

@@ -27,9 +27,11 @@ class IceModel(StrEnum):
 
 
 class Pace(StrEnum):
-    REALTIME = "realtime"
-    ACCELERATED = "accelerated"
-    OFFLINE = "offline"
+    """Pacing of a run (and of the worker's loop); all three run the same step."""
+
+    REALTIME = "realtime"  # 1 x wall clock, required with a hardware bench
+    ACCELERATED = "accelerated"  # k x wall clock, virtual bench only
+    OFFLINE = "offline"  # unpaced, as fast as possible
 
 
 class ErrorCode(StrEnum):

@@ -26,6 +26,7 @@ import io
 import math
 from pathlib import Path
 
+from realtime_worker.contract.units import KMH_PER_MPS
 from realtime_worker.model.cycles import Cycle, CycleError
 
 MAX_ACCEL_MPS2 = 5.0
@@ -34,7 +35,6 @@ MAX_DURATION_S = 24.0 * 3600.0
 MIN_ROWS = 2
 MAX_ERRORS = 50
 
-KMH_PER_MPS = 3.6
 IDLE_SPEED_KMH = 0.0  # a sample counts as idle when its speed is exactly 0 (cycle_stats.json)
 
 CYCLES_DIR = Path(__file__).resolve().parents[2] / "cycles"

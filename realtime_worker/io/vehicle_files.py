@@ -17,6 +17,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from realtime_worker.contract.units import KMH_PER_MPS, RAD_S_PER_RPM, ZERO_C_K
 from realtime_worker.io import yaml_unique
 from realtime_worker.io.map_files import MapFileError, load_map_set
 from realtime_worker.model import gearbox_oil
@@ -38,7 +39,6 @@ from realtime_worker.model.params import (
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 VEHICLES_DIR = PROJECT_ROOT / "configs" / "vehicles"
 DEFAULT_VEHICLE = VEHICLES_DIR / "golf_gte_p2.yaml"
-RPM = math.pi / 30.0
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -344,7 +344,7 @@ def _need(tables: dict[str, Table1D | Table2D], name: str, kind: type, source: s
 def strategy_params(c: StrategyCfg) -> StrategyParams:
     return StrategyParams(
         e_drive_power_max_w=c.e_drive_power_max_w,
-        e_drive_speed_max_mps=c.e_drive_speed_max_kmh / 3.6,
+        e_drive_speed_max_mps=c.e_drive_speed_max_kmh / KMH_PER_MPS,
         e_drive_hysteresis_w=c.e_drive_hysteresis_w,
         start_reserve_nm=c.start_reserve_nm,
         soc_edrive_min=c.soc_edrive_min,
@@ -356,16 +356,16 @@ def strategy_params(c: StrategyCfg) -> StrategyParams:
         load_increase_power_max_w=c.load_increase_power_max_w,
         soc_boost_min=c.soc_boost_min,
         soc_standstill_charge=c.soc_standstill_charge,
-        standstill_charge_speed_rad_s=c.standstill_charge_speed_rpm * RPM,
+        standstill_charge_speed_rad_s=c.standstill_charge_speed_rpm * RAD_S_PER_RPM,
         standstill_charge_torque_nm=c.standstill_charge_torque_nm,
         ice_min_on_s=c.ice_min_on_s,
         ice_torque_max_nm=math.inf if c.ice_torque_max_nm is None else c.ice_torque_max_nm,
         ice_torque_rate_nm_s=math.inf if c.ice_torque_rate_nm_s is None else c.ice_torque_rate_nm_s,
-        regen_speed_min_mps=c.regen_speed_min_kmh / 3.6,
+        regen_speed_min_mps=c.regen_speed_min_kmh / KMH_PER_MPS,
         recuperation_brake_force_n=c.recuperation_brake_force_n,
         k0_start_capacity_nm=c.k0_start_capacity_nm,
         e_drive_min_coolant_temp_k=(-math.inf if c.e_drive_min_coolant_temp_c is None
-                                    else c.e_drive_min_coolant_temp_c + 273.15),
+                                    else c.e_drive_min_coolant_temp_c + ZERO_C_K),
         cat_heating_ice_torque_max_nm=(math.inf if c.cat_heating_ice_torque_max_nm is None
                                        else c.cat_heating_ice_torque_max_nm),
     )
@@ -384,14 +384,14 @@ def to_params(cfg: VehicleCfg, source: str = "<vehicle>") -> VehicleParams:
         full_load=_need(im, "full_load", Table1D, source),
         friction=_need(im, "friction", Table1D, source),
         fuel_rate=_need(im, "fuel_rate", Table2D, source),
-        idle_speed_rad_s=ic.idle_speed_rpm * RPM,
-        max_speed_rad_s=ic.max_speed_rpm * RPM,
-        firing_speed_rad_s=ic.firing_speed_rpm * RPM,
+        idle_speed_rad_s=ic.idle_speed_rpm * RAD_S_PER_RPM,
+        max_speed_rad_s=ic.max_speed_rpm * RAD_S_PER_RPM,
+        firing_speed_rad_s=ic.firing_speed_rpm * RAD_S_PER_RPM,
         tau_manifold_s=ic.tau_manifold_s,
         tau_turbo_low_s=ic.tau_turbo_low_s,
         tau_turbo_high_s=ic.tau_turbo_high_s,
-        turbo_speed_low_rad_s=ic.turbo_speed_low_rpm * RPM,
-        turbo_speed_high_rad_s=ic.turbo_speed_high_rpm * RPM,
+        turbo_speed_low_rad_s=ic.turbo_speed_low_rpm * RAD_S_PER_RPM,
+        turbo_speed_high_rad_s=ic.turbo_speed_high_rpm * RAD_S_PER_RPM,
         naturally_aspirated_share=ic.naturally_aspirated_share,
         idle_kp_nm_s=ic.idle_kp_nm_s,
         idle_ki_nm=ic.idle_ki_nm,
@@ -409,7 +409,7 @@ def to_params(cfg: VehicleCfg, source: str = "<vehicle>") -> VehicleParams:
             torque_limit=_need(mm, "torque_limit", Table1D, source),
             eff_motor=_need(mm, "efficiency_motor", Table2D, source),
             eff_generator=_need(mm, "efficiency_generator", Table2D, source),
-            max_speed_rad_s=cfg.em.max_speed_rpm * RPM,
+            max_speed_rad_s=cfg.em.max_speed_rpm * RAD_S_PER_RPM,
         )
     if cfg.battery is not None:
         c = cfg.battery
@@ -435,11 +435,11 @@ def to_params(cfg: VehicleCfg, source: str = "<vehicle>") -> VehicleParams:
         final_drive=g.final_drive,
         loss_drive=tuple(_need(gm, f"loss_drive_g{i}", Table2D, source) for i in range(1, n + 1)),
         loss_coast=tuple(_need(gm, f"loss_coast_g{i}", Table2D, source) for i in range(1, n + 1)),
-        upshift_rad_s_at_pedal0=g.upshift_rpm_at_pedal0 * RPM,
-        upshift_rad_s_at_pedal1=g.upshift_rpm_at_pedal1 * RPM,
-        downshift_rad_s_at_pedal0=g.downshift_rpm_at_pedal0 * RPM,
-        downshift_rad_s_at_pedal1=g.downshift_rpm_at_pedal1 * RPM,
-        min_input_speed_rad_s=g.min_input_speed_rpm * RPM,
+        upshift_rad_s_at_pedal0=g.upshift_rpm_at_pedal0 * RAD_S_PER_RPM,
+        upshift_rad_s_at_pedal1=g.upshift_rpm_at_pedal1 * RAD_S_PER_RPM,
+        downshift_rad_s_at_pedal0=g.downshift_rpm_at_pedal0 * RAD_S_PER_RPM,
+        downshift_rad_s_at_pedal1=g.downshift_rpm_at_pedal1 * RAD_S_PER_RPM,
+        min_input_speed_rad_s=g.min_input_speed_rpm * RAD_S_PER_RPM,
         torque_phase_s=g.torque_phase_s,
         sync_tau_s=g.sync_tau_s,
         neutral_time_s=g.neutral_time_s,

@@ -27,6 +27,7 @@ import re
 from pathlib import Path
 from typing import Any, Literal
 
+import yaml  # type: ignore[import-untyped]
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from realtime_worker.io import yaml_unique
@@ -129,6 +130,34 @@ class ZenohSettings(BaseModel):
         if not isinstance(data, dict):
             raise ValueError(f"{path}: expected a mapping of zenoh settings")
         return cls.model_validate({**default.model_dump(), **data})
+
+
+class ZenohEndpoints(BaseModel):
+    """The ``zenoh:`` section of a bench file (``configs/benches/*.yaml``): where its worker
+    connects (the backend) and listens (its own loopback port)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    connect: tuple[str, ...] = (BACKEND_ENDPOINT,)
+    listen: tuple[str, ...] = (WORKER_LISTEN_ENDPOINT,)
+
+    def settings(self) -> ZenohSettings:
+        return ZenohSettings.worker_default(connect=self.connect, listen=self.listen)
+
+
+def bench_file_endpoints(path: str | Path) -> ZenohEndpoints:
+    """The ``zenoh:`` section of the bench file at ``path``, read on its own (the launcher
+    checks the worker's ports before starting it; the worker validates the whole file).
+    Raises OSError (unreadable) or ValueError naming the file (not YAML, bad section)."""
+    p = Path(path)
+    try:
+        data = yaml_unique.safe_load(p.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        raise ValueError(f"bench config {p}: not valid YAML: {exc}") from None
+    section = data.get("zenoh", {}) if isinstance(data, dict) else None
+    if not isinstance(section, dict):
+        raise ValueError(f"bench config {p}: expected a mapping for zenoh")
+    return ZenohEndpoints.model_validate(section)
 
 
 def build_config(settings: ZenohSettings) -> Any:

@@ -11,13 +11,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from realtime_worker.contract.units import KMH_PER_MPS, RPM_PER_RAD_S  # noqa: E402
 from realtime_worker.io.map_files import read_map_file  # noqa: E402
 from realtime_worker.io.vehicle_files import PROJECT_ROOT  # noqa: E402
 from realtime_worker.model.hev_ecu import HevMode  # noqa: E402
 from realtime_worker.model.params import VehicleParams  # noqa: E402
 from realtime_worker.model.simulation import CHANNEL_INDEX  # noqa: E402
-
-RPM = 30.0 / np.pi
 
 
 def _col(rows: list[tuple[float, ...]], name: str) -> np.ndarray:
@@ -29,8 +28,8 @@ def fig7_trace(path: Path, rows: list[tuple[float, ...]], summary: dict[str, Any
     t = _col(rows, "time_s")
     fig, ax = plt.subplots(5, 1, figsize=(12, 10), sharex=True,
                            gridspec_kw={"height_ratios": [3, 1, 2, 1.3, 1.6]})
-    ax[0].plot(t, _col(rows, "speed_target_mps") * 3.6, "k--", lw=1, label="target")
-    ax[0].plot(t, _col(rows, "speed_mps") * 3.6, "tab:blue", lw=1.2, label="vehicle")
+    ax[0].plot(t, _col(rows, "speed_target_mps") * KMH_PER_MPS, "k--", lw=1, label="target")
+    ax[0].plot(t, _col(rows, "speed_mps") * KMH_PER_MPS, "tab:blue", lw=1.2, label="vehicle")
     ax[0].set_ylabel("speed [km/h]")
     ax[0].legend(loc="upper left")
     soc = (f", SOC {summary['soc_start']:.3f} -> {summary['soc_end']:.3f}"
@@ -70,7 +69,7 @@ def fig5_operating_points(
     for ax, (name, rows) in zip(axes[0], runs, strict=True):
         if mf is not None:
             axes_vals = list(mf.axes.values())
-            w = np.array(axes_vals[0]) * RPM
+            w = np.array(axes_vals[0]) * RPM_PER_RAD_S
             tq = np.array(axes_vals[1])
             z = np.array(mf.values, dtype=float).T
             fl = np.interp(np.array(axes_vals[0]), w_fl, t_fl, left=t_fl[0], right=t_fl[-1])
@@ -78,10 +77,11 @@ def fig5_operating_points(
             cs = ax.contour(w, tq, z, levels=[235, 240, 250, 260, 280, 300, 350, 400, 500],
                             colors="0.5", linewidths=0.7)
             ax.clabel(cs, fontsize=7, fmt="%d")
-        ax.plot(w_fl * RPM, t_fl, "k", lw=1.5, label="full load")
+        ax.plot(w_fl * RPM_PER_RAD_S, t_fl, "k", lw=1.5, label="full load")
         on = _col(rows, "ice_on") > 0.5
-        ax.scatter(_col(rows, "ice_speed_rad_s")[on] * RPM, _col(rows, "ice_torque_nm")[on],
-                   s=3, alpha=0.25, color="tab:red", label="operating points")
+        ax.scatter(_col(rows, "ice_speed_rad_s")[on] * RPM_PER_RAD_S,
+                   _col(rows, "ice_torque_nm")[on], s=3, alpha=0.25, color="tab:red",
+                   label="operating points")
         ax.set_title(f"{name}: ICE operating points (BSFC g/kWh)")
         ax.set_xlabel("engine speed [rpm]")
         ax.set_ylabel("effective torque [N m]")

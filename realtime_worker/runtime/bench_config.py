@@ -22,7 +22,7 @@ from realtime_worker import contract as c
 from realtime_worker.bench.config import BenchLinkConfig, CanInterfaceKind
 from realtime_worker.io import yaml_unique
 from realtime_worker.io.vehicle_files import PROJECT_ROOT
-from realtime_worker.io.zenoh_config import ZenohSettings
+from realtime_worker.io.zenoh_config import ZenohEndpoints
 from realtime_worker.runtime.limits import LimitConfig
 from realtime_worker.runtime.loop import RealtimeConfig
 
@@ -90,14 +90,6 @@ class TelemetrySettings(_Strict):
     # Batches the loop can hand over while the publisher thread is starved of CPU before it
     # drops one (counted, seq gap): 50 x 20 rows = 1 s at 1x (250 ms at 4x), ~0.4 MB.
     pool_batches: int = Field(default=50, ge=2, le=1000)
-
-
-class ZenohEndpoints(_Strict):
-    connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
-    listen: tuple[str, ...] = ("tcp/127.0.0.1:7448",)
-
-    def settings(self) -> ZenohSettings:
-        return ZenohSettings.worker_default(connect=self.connect, listen=self.listen)
 
 
 class BenchConfig(_Strict):

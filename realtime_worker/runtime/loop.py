@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
-import enum
 import gc
 import logging
 import os
@@ -35,6 +34,8 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
+from realtime_worker.contract import Pace
+
 # Upper edges of the lateness histogram bins in ns; the last bin is ">= 1000 us".
 LATENESS_EDGES_NS: tuple[int, ...] = (10_000, 50_000, 100_000, 200_000, 500_000, 1_000_000)
 LATENESS_LABELS: tuple[str, ...] = (
@@ -44,14 +45,6 @@ _log = logging.getLogger(__name__)
 _RING_SIZE = 4096  # power of two: index with a mask, about 4 s of step costs at 1 kHz
 _RING_MASK = _RING_SIZE - 1
 _ZERO = np.zeros(1, dtype=np.int64)
-
-
-class Mode(enum.Enum):
-    """Pacing of the loop; all three run the same step."""
-
-    REALTIME = "realtime"  # 1 x wall clock, required with a hardware bench
-    ACCELERATED = "accelerated"  # k x wall clock, virtual bench only
-    OFFLINE = "offline"  # unpaced, as fast as possible
 
 
 class Clock(Protocol):
@@ -140,7 +133,7 @@ class RealtimeConfig:
 @dataclass(frozen=True, slots=True)
 class LoopConfig:
     dt_s: float = 0.001
-    mode: Mode = Mode.REALTIME
+    mode: Pace = Pace.REALTIME  # the three paces run the same step
     speed_factor: float = 1.0  # only for ACCELERATED: k x real time
     spin_ns: int = 200_000
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
@@ -148,9 +141,9 @@ class LoopConfig:
     def __post_init__(self) -> None:
         if not self.dt_s > 0:
             raise ValueError(f"dt_s must be > 0, got {self.dt_s}")
-        if self.mode is Mode.ACCELERATED and not self.speed_factor > 0:
+        if self.mode is Pace.ACCELERATED and not self.speed_factor > 0:
             raise ValueError(f"speed_factor must be > 0, got {self.speed_factor}")
-        if self.mode is Mode.REALTIME and self.speed_factor != 1.0:
+        if self.mode is Pace.REALTIME and self.speed_factor != 1.0:
             raise ValueError("speed_factor applies to accelerated mode only")
 
     @property
@@ -255,8 +248,8 @@ class Loop:
         cfg = self.config
         dt_ns = cfg.dt_ns
         dt_s = cfg.dt_s
-        paced = cfg.mode is not Mode.OFFLINE
-        factor = cfg.speed_factor if cfg.mode is Mode.ACCELERATED else 1.0
+        paced = cfg.mode is not Pace.OFFLINE
+        factor = cfg.speed_factor if cfg.mode is Pace.ACCELERATED else 1.0
         spin_ns = cfg.spin_ns
         clock = self.clock
         now = clock.now_ns

@@ -29,17 +29,10 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, model_validator
 
-from realtime_worker.contract.payloads import param_value_problem
+from realtime_worker.contract.payloads import ParamType, param_value_problem
 
 EventTuple = tuple[float, str, str, dict[str, Any]]  # (t_s, kind, text, data)
 Value = float | int | bool | str
-
-
-class ParamType(enum.Enum):
-    FLOAT = "float"
-    INT = "int"
-    BOOL = "bool"
-    ENUM = "enum"
 
 
 class ParamGroup(enum.Enum):

@@ -25,7 +25,7 @@ from realtime_worker.model.results import RunSummary, completion_pct
 from realtime_worker.model.simulation import Simulation
 from realtime_worker.runtime.bench_config import BenchConfig
 from realtime_worker.runtime.limits import LimitMonitor
-from realtime_worker.runtime.loop import Loop, LoopStatsSnapshot, Mode
+from realtime_worker.runtime.loop import Loop, LoopStatsSnapshot
 from realtime_worker.runtime.mdf_export import FinaliseReport
 from realtime_worker.runtime.param_store import Ack, ParamStore
 from realtime_worker.runtime.recorder import Recorder, run_dir_for, write_run_json
@@ -40,9 +40,6 @@ from realtime_worker.runtime.supervisor import RunState
 from realtime_worker.runtime.transport import PendingCommand
 from realtime_worker.setup.build import FmuLink, build_simulation, check_fmu_realtime, ice_choice
 from realtime_worker.setup.run_inputs import cached_vehicle, resolve_cycle
-
-_MODES = {c.Pace.REALTIME: Mode.REALTIME, c.Pace.ACCELERATED: Mode.ACCELERATED,
-          c.Pace.OFFLINE: Mode.OFFLINE}
 
 
 @dataclass(slots=True)
@@ -70,7 +67,7 @@ class RunCtx:
     store: ParamStore
     defs: list[Any]
     limits: LimitMonitor
-    mode: Mode
+    mode: c.Pace
     factor: float
     bench_source: bool
     max_dyno: float
@@ -211,8 +208,8 @@ def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: st
     no_battery = sim.battery is None
     applied = [lc for lc in cfg.limits if not (no_battery and _battery_channel(lc.channel))]
     limits = LimitMonitor(applied, [ch.name for ch in ALL_CHANNELS])
-    mode = _MODES[args.pace]
-    factor = args.speed_factor if mode is Mode.ACCELERATED else 1.0
+    mode = args.pace
+    factor = args.speed_factor if mode is c.Pace.ACCELERATED else 1.0
     meta = {"run_id": run_id, "bench": cfg.bench, "cycle": args.cycle, "cycle_name": cycle.name,
             "cycle_duration_s": cycle.duration_s, "vehicle": args.vehicle,
             "ice_source": args.ice_source.value, "ice_model": sim.ice_source.value,

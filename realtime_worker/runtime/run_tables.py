@@ -15,9 +15,10 @@ from dataclasses import replace
 from typing import Any
 
 from realtime_worker import contract as c
+from realtime_worker.contract import ParamType
 from realtime_worker.contract.ecu_params import ECU_PARAMS, EcuParam
 from realtime_worker.model.simulation import CHANNELS, Channel, Simulation
-from realtime_worker.runtime.param_store import Ack, ParamDef, ParamGroup, ParamType, Value
+from realtime_worker.runtime.param_store import Ack, ParamDef, ParamGroup, Value
 
 BENCH_CHANNELS: tuple[Channel, ...] = (
     Channel("bench_ice_torque_nm", "N*m", -200.0, 450.0, "measured ICE torque"),
@@ -113,7 +114,7 @@ def param_defs(sim: Simulation) -> list[ParamDef]:
 
 def schema_params(defs: Sequence[ParamDef], values: Mapping[str, Value]
                   ) -> tuple[c.ParamDef, ...]:
-    return tuple(c.ParamDef(name=d.name, type=c.ParamType(d.type.value), unit=d.unit, lo=d.lo,
+    return tuple(c.ParamDef(name=d.name, type=d.type, unit=d.unit, lo=d.lo,
                             hi=d.hi, live=d.live, group=d.group.value, value=values[d.name],
                             choices=d.choices, default=d.default, description=d.description)
                  for d in defs)

@@ -42,6 +42,7 @@ from realtime_worker.bench.interface import BenchCommand, InterfaceState
 from realtime_worker.bench.virtual_bench import VirtualBench
 from realtime_worker.bench.virtual_plant import EngineCurves
 from realtime_worker.bench.watchdog import AlarmSeverity
+from realtime_worker.contract import Pace as Mode
 from realtime_worker.io.map_files import load_map_set
 from realtime_worker.io.vehicle_files import load_vehicle
 from realtime_worker.model.cycles import Cycle
@@ -54,7 +55,6 @@ from realtime_worker.runtime.loop import (
     LATENESS_EDGES_NS,
     Loop,
     LoopConfig,
-    Mode,
     RealtimeConfig,
     setup_realtime,
     teardown_realtime,

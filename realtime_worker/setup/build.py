@@ -18,10 +18,11 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
+from realtime_worker.contract import IceModel
+from realtime_worker.contract.units import ZERO_C_K
 from realtime_worker.io.map_files import MapFileError, load_map_set
 from realtime_worker.io.vehicle_files import (
     PROJECT_ROOT,
@@ -39,15 +40,8 @@ from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.simulation import IceSource, Simulation
 from realtime_worker.model.thermal_params import EngineGeometry, OilVogel, ThermalParams
 
-C_TO_K = 273.15
 DEFAULT_SOAK_C = 23.0
 DEFAULT_ICE_MAPS = PROJECT_ROOT / "maps" / "ice_1p4tsi"  # holds wall_heat_share
-
-
-class IceModel(Enum):
-    MAP = "map"
-    THERMAL = "thermal"
-    FMU = "fmu"
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,7 +49,7 @@ class IceChoice:
     model: IceModel = IceModel.MAP
     fmu_path: Path | None = None
     fmu_mapping_path: Path | None = None
-    ambient_k: float = DEFAULT_SOAK_C + C_TO_K
+    ambient_k: float = DEFAULT_SOAK_C + ZERO_C_K
     start_temp_k: float | None = None  # cold-start soak; None = ambient
     hot_start: bool = False
     maps_folder: Path = DEFAULT_ICE_MAPS
@@ -104,8 +98,8 @@ def ice_choice(
         model=kind,
         fmu_path=_abs(fmu_p) if fmu_p is not None else None,
         fmu_mapping_path=_abs(map_p) if map_p is not None else None,
-        ambient_k=(ic.ambient_temp_c if ic is not None else DEFAULT_SOAK_C) + C_TO_K,
-        start_temp_k=None if t_start_c is None else t_start_c + C_TO_K,
+        ambient_k=(ic.ambient_temp_c if ic is not None else DEFAULT_SOAK_C) + ZERO_C_K,
+        start_temp_k=None if t_start_c is None else t_start_c + ZERO_C_K,
         hot_start=is_hot,
         maps_folder=_abs(ic.maps) if ic is not None else DEFAULT_ICE_MAPS,
         gearbox=cfg.gearbox if cfg is not None else None,

@@ -8,9 +8,10 @@ from collections.abc import Iterator
 import pytest
 
 from realtime_worker.bench.can_bench import CanBench
-from realtime_worker.bench.config import RPM_TO_RAD_S, BenchLinkConfig
+from realtime_worker.bench.config import BenchLinkConfig
 from realtime_worker.bench.interface import BenchCommand, BenchMeasurement
 from realtime_worker.bench.virtual_bench import VirtualBench
+from realtime_worker.contract.units import RAD_S_PER_RPM
 
 _channels = itertools.count()
 DT_S = 0.001
@@ -58,7 +59,7 @@ class Rig:
 
 
 def cmd(rpm: float, pedal: float, enable: bool = True) -> BenchCommand:
-    return BenchCommand(rpm * RPM_TO_RAD_S, pedal, enable)
+    return BenchCommand(rpm * RAD_S_PER_RPM, pedal, enable)
 
 
 @pytest.fixture
@@ -75,7 +76,7 @@ def active_rig(rig: Rig) -> Rig:
     """Activated and running steadily at 2000 rpm, pedal 0, engine firing."""
     rig.bench.activate()
     ok = rig.run_until(lambda m: m.valid and m.ice_running and abs(
-        m.speed_rad_s / RPM_TO_RAD_S - 2000.0) < 5.0, cmd(2000, 0.0), 2.0)
+        m.speed_rad_s / RAD_S_PER_RPM - 2000.0) < 5.0, cmd(2000, 0.0), 2.0)
     assert ok, "rig did not reach 2000 rpm"
     rig.run(0.5, cmd(2000, 0.0))
     assert not rig.bench.pop_alarms()

@@ -7,13 +7,13 @@ import math
 
 import pytest
 
-from realtime_worker.bench.config import RPM_TO_RAD_S
 from realtime_worker.bench.interface import BenchState
 from realtime_worker.bench.virtual_plant import (
     EngineParams,
     friction_torque_nm,
     full_load_torque_nm,
 )
+from realtime_worker.contract.units import RAD_S_PER_RPM
 from tests.bench.conftest import DT_S, Rig, cmd
 
 TAU_S = EngineParams().tau_torque_s
@@ -25,25 +25,25 @@ FULL_LOAD_2000_NM = 250.0
 
 
 def test_hand_calculated_curves() -> None:
-    w = 2000.0 * RPM_TO_RAD_S
+    w = 2000.0 * RAD_S_PER_RPM
     assert friction_torque_nm(w) == pytest.approx(FRICTION_2000_NM)
     assert full_load_torque_nm(w) == pytest.approx(FULL_LOAD_2000_NM)
     # 110 kW at 5000 and 6000 rpm: T = P / w
     for n in (5000.0, 5500.0, 6000.0):
-        assert full_load_torque_nm(n * RPM_TO_RAD_S) * n * RPM_TO_RAD_S == pytest.approx(110e3)
+        assert full_load_torque_nm(n * RAD_S_PER_RPM) * n * RAD_S_PER_RPM == pytest.approx(110e3)
 
 
 def test_dyno_reaches_2000_rpm_and_holds(rig: Rig) -> None:
     rig.bench.activate()
     assert rig.run_until(
-        lambda m: m.valid and abs(m.speed_rad_s / RPM_TO_RAD_S - 2000.0) < 5.0,
+        lambda m: m.valid and abs(m.speed_rad_s / RAD_S_PER_RPM - 2000.0) < 5.0,
         cmd(2000, 0.5), deadline_s=1.0,
     )
     rig.run(1.0, cmd(2000, 0.5))
     tail = rig.history[-500:]
-    mean_rpm = sum(m.speed_rad_s for m in tail) / len(tail) / RPM_TO_RAD_S
+    mean_rpm = sum(m.speed_rad_s for m in tail) / len(tail) / RAD_S_PER_RPM
     assert mean_rpm == pytest.approx(2000.0, abs=0.5)  # integral action: no offset
-    assert all(abs(m.speed_rad_s / RPM_TO_RAD_S - 2000.0) < 4.0 for m in tail)  # noise 0.5 rpm
+    assert all(abs(m.speed_rad_s / RAD_S_PER_RPM - 2000.0) < 4.0 for m in tail)  # noise 0.5 rpm
     assert all(m.valid for m in tail) and not rig.bench.pop_alarms()
     last = tail[-1]
     assert last.ice_running and last.bench_state is BenchState.TRACKING

@@ -6,7 +6,6 @@ import math
 
 import pytest
 
-from realtime_worker.bench.config import RPM_TO_RAD_S
 from realtime_worker.bench.interface import ParamReason
 from realtime_worker.bench.virtual_plant import (
     AMBIENT_TEMP_K,
@@ -19,16 +18,17 @@ from realtime_worker.bench.virtual_plant import (
     EngineParams,
 )
 from realtime_worker.contract.ecu_params import EcuParam
+from realtime_worker.contract.units import RAD_S_PER_RPM
 
 DT_S = 0.001
-W0 = 2000.0 * RPM_TO_RAD_S
+W0 = 2000.0 * RAD_S_PER_RPM
 
 
 def test_pi_setpoint_step_matches_critically_damped_response() -> None:
     # Closed loop (2 wn s + wn^2) / (s + wn)^2, step: y = 1 - e^(-wn t) + wn t e^(-wn t).
     dyno = Dyno(speed_rad_s=W0)
     wn = dyno.p.natural_freq_rad_s
-    step = 100.0 * RPM_TO_RAD_S  # Kp * step = 209 Nm < 450 Nm: no saturation
+    step = 100.0 * RAD_S_PER_RPM  # Kp * step = 209 Nm < 450 Nm: no saturation
     worst = 0.0
     for k in range(1, 301):
         dyno.step(DT_S, W0 + step, 0.0)
@@ -61,7 +61,7 @@ def test_pi_rejects_a_torque_step_as_t_exp() -> None:
 def test_dyno_torque_is_limited_to_450_nm() -> None:
     dyno = Dyno()
     for _ in range(50):
-        dyno.step(DT_S, 9000.0 * RPM_TO_RAD_S, 0.0)
+        dyno.step(DT_S, 9000.0 * RAD_S_PER_RPM, 0.0)
         assert abs(dyno.torque_nm) <= 450.0
     # saturated from standstill: w = 450 / J * t
     assert dyno.speed_rad_s == pytest.approx(450.0 / 0.25 * 50 * DT_S, rel=1e-9)
@@ -115,7 +115,7 @@ def test_ecu_bounds_and_state() -> None:
 def test_rev_limiter_cuts_fuel() -> None:
     ecu = Ecu()
     engine = Engine(EngineParams(), ecu, AMBIENT_TEMP_K)
-    w = 6600.0 * RPM_TO_RAD_S
+    w = 6600.0 * RAD_S_PER_RPM
     for _ in range(1000):
         engine.step(DT_S, 1.0, True, w)
     assert engine.torque_nm == pytest.approx(-(10.0 + 15.0 * (6600 / 6000) ** 2), abs=0.01)

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import pytest
 
+from realtime_worker.contract.units import RAD_S_PER_RPM
 from realtime_worker.io.map_files import load_map_set, load_table, read_map_file
 from realtime_worker.model.maps import Extrapolation, Table1D, Table2D
 
 ROOT = Path(__file__).resolve().parents[2]
 MAPS = ROOT / "maps"
-RPM = math.pi / 30.0
 LHV_J_KG = 42.7e6  # docs/maps.md
 ETA_I_MAX = 0.415  # indicated-efficiency cap of the Willans model, docs/maps.md
 
@@ -66,20 +66,21 @@ def test_every_map_loads_with_metadata() -> None:
 def test_full_load_ratings() -> None:
     fl = t1("ice_1p4tsi/full_load.yaml")
     for n in (1500, 2500, 3500):
-        assert fl(n * RPM) == pytest.approx(250.0, rel=1e-6)  # 250 Nm plateau
+        assert fl(n * RAD_S_PER_RPM) == pytest.approx(250.0, rel=1e-6)  # 250 Nm plateau
     for n in (5000, 5500, 6000):
-        assert fl(n * RPM) * n * RPM == pytest.approx(110e3, rel=0.02)  # 110 kW
-    assert fl(750 * RPM) > 0 and fl(6500 * RPM) > 0
-    assert max(fl(n * RPM) * n * RPM for n in range(500, 6501, 10)) < 110e3 * 1.02
+        assert fl(n * RAD_S_PER_RPM) * n * RAD_S_PER_RPM == pytest.approx(110e3, rel=0.02)  # 110 kW
+    assert fl(750 * RAD_S_PER_RPM) > 0 and fl(6500 * RAD_S_PER_RPM) > 0
+    assert max(fl(n * RAD_S_PER_RPM) * n * RAD_S_PER_RPM
+               for n in range(500, 6501, 10)) < 110e3 * 1.02
     assert fl.extrapolation is Extrapolation.CLAMP
 
 
 def test_friction_is_positive_and_matches_fmep_hand_calc() -> None:
     fr = t1("ice_1p4tsi/friction.yaml")
     # 2000 rpm: FMEP = 0.97 + 0.15*2 + 0.05*4 = 1.47 bar; T = 1.47e5 * 1.395e-3 / (4 pi)
-    assert fr(2000 * RPM) == pytest.approx(1.47e5 * 1.395e-3 / (4 * math.pi), rel=1e-4)
-    assert fr(6000 * RPM) == pytest.approx(3.67e5 * 1.395e-3 / (4 * math.pi), rel=1e-4)
-    assert all(fr(n * RPM) > 0 for n in range(500, 6501, 250))
+    assert fr(2000 * RAD_S_PER_RPM) == pytest.approx(1.47e5 * 1.395e-3 / (4 * math.pi), rel=1e-4)
+    assert fr(6000 * RAD_S_PER_RPM) == pytest.approx(3.67e5 * 1.395e-3 / (4 * math.pi), rel=1e-4)
+    assert all(fr(n * RAD_S_PER_RPM) > 0 for n in range(500, 6501, 250))
 
 
 def test_bsfc_minimum_in_stated_window() -> None:
@@ -87,7 +88,7 @@ def test_bsfc_minimum_in_stated_window() -> None:
     fl = t1("ice_1p4tsi/full_load.yaml")
     best = (math.inf, 0.0, 0.0)
     for n in range(1000, 6501, 100):
-        w = n * RPM
+        w = n * RAD_S_PER_RPM
         t_fl = fl(w)
         for k in range(5, 101):
             t = t_fl * k / 100
@@ -99,7 +100,8 @@ def test_bsfc_minimum_in_stated_window() -> None:
     assert 0.6 <= load <= 0.8
     # published part-load figure for the 1.4 TSI: ~390 g/kWh at 2 bar BMEP, 2000 rpm
     t2bar = 2e5 * 1.395e-3 / (4 * math.pi)
-    assert fuel(2000 * RPM, t2bar) * 3.6e9 / (t2bar * 2000 * RPM) == pytest.approx(390, rel=0.06)
+    w = 2000 * RAD_S_PER_RPM
+    assert fuel(w, t2bar) * 3.6e9 / (t2bar * w) == pytest.approx(390, rel=0.06)
 
 
 def test_fuel_rate_physics() -> None:
@@ -107,7 +109,7 @@ def test_fuel_rate_physics() -> None:
     fl = t1("ice_1p4tsi/full_load.yaml")
     fr = t1("ice_1p4tsi/friction.yaml")
     for n in range(750, 6501, 250):
-        w = n * RPM
+        w = n * RAD_S_PER_RPM
         assert fuel(w, -30.0) == pytest.approx(fuel(w, 0.0))  # T <= 0: zero-load fuel
         assert fuel(w, 0.0) > 0
         # fuel rises strictly with torque along every row, up to full load
@@ -120,7 +122,7 @@ def test_fuel_rate_physics() -> None:
         # fuel power covers brake + friction power (Willans: eta_i <= ETA_I_MAX)
         assert fuel(w, t) * LHV_J_KG >= (t + fr(w)) * w / ETA_I_MAX * 0.999
     # idle fuel of a warm 1.4 l engine: a few tenths of a litre per hour (745 kg/m^3)
-    idle_l_h = fuel(750 * RPM, 0.0) * 3600 / 0.745
+    idle_l_h = fuel(750 * RAD_S_PER_RPM, 0.0) * 3600 / 0.745
     assert 0.3 < idle_l_h < 0.8
 
 
@@ -128,15 +130,15 @@ def test_bsfc_map_consistent_with_fuel_map() -> None:
     fuel = t2("ice_1p4tsi/fuel_rate.yaml")
     bsfc = t2("ice_1p4tsi/bsfc.yaml")
     for n, t in ((2000, 100.0), (3000, 200.0), (4500, 50.0)):
-        w = n * RPM
+        w = n * RAD_S_PER_RPM
         assert bsfc(w, t) == pytest.approx(fuel(w, t) * 3.6e9 / (t * w), rel=1e-3)
 
 
 # ------------------------------------------------------------------ EM
 def test_em_torque_limit() -> None:
     lim = t1("em_75kw/torque_limit.yaml")
-    assert lim(0.0) == 330.0 and lim(1000 * RPM) == pytest.approx(330.0)
-    assert lim(6000 * RPM) * 6000 * RPM == pytest.approx(75e3, rel=1e-4)
+    assert lim(0.0) == 330.0 and lim(1000 * RAD_S_PER_RPM) == pytest.approx(330.0)
+    assert lim(6000 * RAD_S_PER_RPM) * 6000 * RAD_S_PER_RPM == pytest.approx(75e3, rel=1e-4)
     base = 75e3 / 330.0
     assert lim(base) == pytest.approx(330.0, rel=1e-4)
     # between grid points linear interpolation of 1/w overestimates power only slightly
@@ -158,12 +160,12 @@ def test_em_efficiency_maps() -> None:
     # 95-96 % peak: PMSM + inverter estimate (tools/make_maps.py states the loss figures)
     assert 0.93 <= peak <= 0.96
     # consistency with the loss map at an interior grid point: 3000 rpm, 100 Nm
-    w, t = 3000 * RPM, 100.0
+    w, t = 3000 * RAD_S_PER_RPM, 100.0
     p = t * w
     assert mot(w, t) == pytest.approx(p / (p + loss(w, t)), rel=1e-4)
     assert gen(w, t) == pytest.approx((p - loss(w, t)) / p, rel=1e-4)
     # zero torque and zero speed are defined (finite), so P_el = P_mech / eta stays finite
-    assert mot(0.0, 0.0) > 0 and mot(3000 * RPM, 0.0) > 0
+    assert mot(0.0, 0.0) > 0 and mot(3000 * RAD_S_PER_RPM, 0.0) > 0
     assert loss(0.0, 0.0) > 0  # constant (inverter) loss
 
 
@@ -174,7 +176,7 @@ def test_gearbox_losses(gear: int) -> None:
     coast = t2(f"dct6/loss_coast_g{gear}.yaml")
     assert drive(0.0, 0.0) == 0.0  # nothing turns, nothing is lost
     for n in (1000, 2000, 4000, 6000):
-        w = n * RPM
+        w = n * RAD_S_PER_RPM
         for t in (0.0, 50.0, 150.0, 300.0):
             assert drive(w, t) > 0 and coast(w, t) > 0
             if t > 0:
@@ -183,7 +185,7 @@ def test_gearbox_losses(gear: int) -> None:
                 assert coast(w, t) == pytest.approx(drive(w, t))  # same drag
     # part load: 2000 rpm, 75-200 Nm at the input -> total efficiency 94-97 %
     for t in (75.0, 100.0, 150.0, 200.0):
-        eta = 1.0 - drive(2000 * RPM, t) / t
+        eta = 1.0 - drive(2000 * RAD_S_PER_RPM, t) / t
         assert 0.94 <= eta <= 0.97, (gear, t, eta)
 
 

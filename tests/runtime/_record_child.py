@@ -12,7 +12,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from realtime_worker.runtime.loop import Loop, LoopConfig, Mode, RealtimeConfig
+from realtime_worker.contract import Pace
+from realtime_worker.runtime.loop import Loop, LoopConfig, RealtimeConfig
 from realtime_worker.runtime.recorder import Recorder
 
 
@@ -39,7 +40,7 @@ def main() -> None:
             if k % 500 == 0:
                 rec.push_event(t_s, "mode", f"tick {k}")
 
-        cfg = LoopConfig(mode=Mode.REALTIME, realtime=RealtimeConfig(sched_fifo=False))
+        cfg = LoopConfig(mode=Pace.REALTIME, realtime=RealtimeConfig(sched_fifo=False))
         Loop(step, cfg).run(max_steps=600_000)  # the parent kills us long before
 
 

@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 from asammdf import MDF
 
+from realtime_worker.contract import Pace, ParamType
 from realtime_worker.runtime.limits import LimitConfig, LimitMonitor
-from realtime_worker.runtime.loop import Loop, LoopConfig, Mode
-from realtime_worker.runtime.param_store import ParamDef, ParamGroup, ParamStore, ParamType
+from realtime_worker.runtime.loop import Loop, LoopConfig
+from realtime_worker.runtime.param_store import ParamDef, ParamGroup, ParamStore
 from realtime_worker.runtime.recorder import MDF_NAME, Recorder, write_run_json
 from realtime_worker.runtime.supervisor import Command, RunState, Supervisor
 
@@ -103,7 +104,7 @@ def test_nan_fault_safe_stops_and_recording_is_complete(tmp_path: Path) -> None:
 
     rec.start()
     assert sup.command(Command.ARM).ok and sup.command(Command.START).ok
-    loop = Loop(step, LoopConfig(mode=Mode.ACCELERATED, speed_factor=20.0),
+    loop = Loop(step, LoopConfig(mode=Pace.ACCELERATED, speed_factor=20.0),
                 between_steps=between)
     snap = loop.run(max_steps=5000)
     rec.close()

@@ -7,11 +7,11 @@ import os
 
 import pytest
 
+from realtime_worker.contract import Pace
 from realtime_worker.runtime.loop import (
     FakeClock,
     Loop,
     LoopConfig,
-    Mode,
     RealtimeConfig,
     setup_realtime,
     teardown_realtime,
@@ -75,7 +75,7 @@ def test_injected_late_wakeup_lands_in_its_bin() -> None:
 def test_accelerated_paces_k_times_faster() -> None:
     clock = FakeClock(start_ns=0)
     step = Recording()
-    loop = Loop(step, LoopConfig(mode=Mode.ACCELERATED, speed_factor=4.0), clock=clock)
+    loop = Loop(step, LoopConfig(mode=Pace.ACCELERATED, speed_factor=4.0), clock=clock)
     snap = loop.run(max_steps=4001)
     assert clock.now_ns() == 1_000_000_000  # 4 s of model time in 1 s of wall time
     assert snap.model_time_s == pytest.approx(4.001)
@@ -84,7 +84,7 @@ def test_accelerated_paces_k_times_faster() -> None:
 
 def test_offline_does_not_wait() -> None:
     clock = FakeClock(start_ns=0)
-    loop = Loop(Recording(), LoopConfig(mode=Mode.OFFLINE), clock=clock)
+    loop = Loop(Recording(), LoopConfig(mode=Pace.OFFLINE), clock=clock)
     loop.run(max_steps=1000)
     assert clock.now_ns() == 0 and clock.waits == 0
 
@@ -105,7 +105,7 @@ def test_request_stop_from_step_and_resume_keeps_k() -> None:
 
 def test_between_steps_runs_before_each_step() -> None:
     order: list[str] = []
-    loop = Loop(lambda k, t, p: order.append(f"s{k}"), LoopConfig(mode=Mode.OFFLINE),
+    loop = Loop(lambda k, t, p: order.append(f"s{k}"), LoopConfig(mode=Pace.OFFLINE),
                 between_steps=lambda k, t: order.append(f"b{k}"))
     loop.run(max_steps=2)
     assert order == ["b0", "s0", "b1", "s1"]
@@ -115,7 +115,7 @@ def test_config_rejects_bad_values() -> None:
     with pytest.raises(ValueError, match="dt_s"):
         LoopConfig(dt_s=0)
     with pytest.raises(ValueError, match="speed_factor"):
-        LoopConfig(mode=Mode.REALTIME, speed_factor=2.0)
+        LoopConfig(mode=Pace.REALTIME, speed_factor=2.0)
 
 
 def test_realtime_setup_degrades_with_warnings_and_restores() -> None:
@@ -140,7 +140,7 @@ def test_drift_is_reported_in_model_time() -> None:
     clock = FakeClock()
     step = Recording(clock, cost_ns=0)
     step.cost_at[9] = 2_000_000  # the last step's successor starts late
-    loop = Loop(step, LoopConfig(mode=Mode.ACCELERATED, speed_factor=2.0), clock=clock)
+    loop = Loop(step, LoopConfig(mode=Pace.ACCELERATED, speed_factor=2.0), clock=clock)
     snap = loop.run(max_steps=11)
     # step 9 ends 2 ms of wall after its start; step 10 was due 0.5 ms after step 9
     assert snap.max_late_us == pytest.approx(1500.0)
@@ -149,7 +149,7 @@ def test_drift_is_reported_in_model_time() -> None:
 
 def test_real_clock_runs_every_step() -> None:
     ks: list[int] = []
-    loop = Loop(lambda k, t, p: ks.append(k), LoopConfig(mode=Mode.REALTIME))
+    loop = Loop(lambda k, t, p: ks.append(k), LoopConfig(mode=Pace.REALTIME))
     snap = loop.run(max_steps=50)
     assert ks == list(range(50)) and snap.cycles == 50
     assert sum(snap.lateness_hist) == 50

@@ -13,6 +13,7 @@ import math
 
 import pytest
 
+from realtime_worker.contract.units import RPM_PER_RAD_S
 from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.io.vehicle_files import VEHICLES_DIR, load_vehicle, read_vehicle
 from realtime_worker.model.gearbox_oil import GearboxOil, GearboxOilParams, GearboxOilSetup
@@ -23,7 +24,6 @@ from realtime_worker.setup.build import build_simulation, ice_choice
 T_MAX_NM, P_MAX_W = 250.0, 110e3
 P = GearboxOilParams.co2mpas(T_MAX_NM, P_MAX_W)
 CONV = VEHICLES_DIR / "golf_tsi_conventional.yaml"
-RPM = 30.0 / math.pi
 
 
 def _co2mpas(temp: str) -> tuple[float, float, float]:
@@ -45,13 +45,13 @@ def test_drive_extra_is_co2mpas_cold_minus_hot_torque_in() -> None:
     oil = _oil(313.15)
     assert oil.weight() == pytest.approx(1.0)
     for t_nm, w in ((0.0, 100.0), (30.0, 200.0), (120.0, 300.0), (250.0, 500.0)):
-        n = w * RPM
+        n = w * RPM_PER_RAD_S
         t_in = {k: (t_nm - b * n - a) / c for k, (a, b, c) in
                 ((k, _co2mpas(k)) for k in ("hot", "cold"))}
         expected = t_in["cold"] - t_in["hot"]
         assert oil.extra_loss_nm(w, t_nm, 2.0) == pytest.approx(expected, rel=1e-9)
     # hand figure: 30 N m at 2000 rpm -> 0.3142 + 0.4205 + 0.1732 = 0.908 N m
-    assert oil.extra_loss_nm(2000.0 / RPM, 30.0, 2.0) == pytest.approx(0.908, abs=5e-4)
+    assert oil.extra_loss_nm(2000.0 / RPM_PER_RAD_S, 30.0, 2.0) == pytest.approx(0.908, abs=5e-4)
 
 
 def test_coast_extra_is_co2mpas_cold_minus_hot_power_in() -> None:
@@ -67,7 +67,7 @@ def test_coast_extra_is_co2mpas_cold_minus_hot_power_in() -> None:
         p_in = {}
         for k in ("hot", "cold"):
             a, b, c = _co2mpas(k)
-            p_in[k] = (c * t_out - b * w_out * RPM - a) * w_out
+            p_in[k] = (c * t_out - b * w_out * RPM_PER_RAD_S - a) * w_out
         # less power arrives at the input when cold: the extra loss power
         extra_w = p_in["hot"] - p_in["cold"]
         assert extra_w < 0.0  # P_in is negative (power flows to the input); more negative hot

@@ -10,8 +10,9 @@ import yaml
 
 from realtime_worker import contract as c
 from realtime_worker.__main__ import main
+from realtime_worker.contract import IceModel
 from realtime_worker.io.vehicle_files import DEFAULT_VEHICLE, VehicleConfigError, parse_vehicle
-from realtime_worker.setup.build import IceModel, ice_choice
+from realtime_worker.setup.build import ice_choice
 
 CYCLE_CSV = "time_s,speed_kmh\n0,0\n5,0\n15,40\n35,40\n45,0\n50,0\n"
 

@@ -106,3 +106,38 @@ def test_worker_runs_alone_then_joins_a_late_backend() -> None:
         worker.close()
         if backend is not None:
             backend.close()
+
+
+def test_bench_file_endpoints_reads_the_zenoh_section_alone(tmp_path: Path) -> None:
+    from realtime_worker.io.zenoh_config import ZenohEndpoints, bench_file_endpoints
+    from realtime_worker.runtime.bench_config import load_bench_config
+
+    root = Path(__file__).resolve().parents[2]
+    for bench in sorted((root / "configs" / "benches").glob("*.yaml")):
+        assert bench_file_endpoints(bench) == load_bench_config(bench).zenoh  # same section
+    bare = tmp_path / "bare.yaml"
+    bare.write_text("bench: bare\n")
+    assert bench_file_endpoints(bare) == ZenohEndpoints()
+    assert ZenohEndpoints().settings() == ZenohSettings.worker_default()
+    bad = tmp_path / "bad.yaml"
+    for text, problem in (("bench: [", "not valid YAML"),
+                          ("zenoh: 3\n", "expected a mapping for zenoh"),
+                          ("zenoh: {listen: ['tcp/0.0.0.0:7448']}\n", "unspecified address"),
+                          ("zenoh: {lsiten: []}\n", "lsiten")):
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=problem):
+            bench_file_endpoints(bad)
+
+
+def test_launcher_worker_ports_come_from_the_bench_file(tmp_path: Path) -> None:
+    from backend.launcher import worker_ports
+
+    cfg = tmp_path / "b.yaml"
+    cfg.write_text("bench: b\nzenoh:\n  listen: ['tcp/127.0.0.1:7460']\n")
+    assert worker_ports(["python", "-m", "realtime_worker", "serve", "--config", str(cfg)]) == [
+        ("127.0.0.1", 7460, "worker zenoh")]
+    cfg.write_text("bench: [")  # the worker reports a bad file itself, with its own message
+    assert worker_ports(["serve", "--config", str(cfg)]) == []
+    assert worker_ports(["serve", "--config", str(tmp_path / "missing.yaml")]) == []
+    assert worker_ports(["serve", "--zenoh-listen", "tcp/127.0.0.1:7461"]) == [
+        ("127.0.0.1", 7461, "worker zenoh")]
