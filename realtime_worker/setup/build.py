@@ -160,7 +160,7 @@ def gearbox_oil_setup(choice: IceChoice, vp: VehicleParams) -> GearboxOilSetup |
 class FmuLink:
     """Steps an FmuIce before each model step and feeds its outputs into the Simulation.
 
-    The same call in the offline runner (``offline._run``) and the worker's loop
+    The same call in the offline runner (``offline.simulate._run``) and the worker's loop
     (``Worker._step``): ``before_step()`` right before every ``sim.step()``. It also times
     the FMU round trip (set inputs, doStep, get outputs) of every step: ``cost()``."""
 

@@ -155,7 +155,7 @@ class WorkerDouble:
                              "unit": self.params[name].unit, "accepted": True, "reason": ""}
             self._event(c.EventKind.PARAM, c.Severity.INFO, f"{name}: {old} -> {value}",
                         changes[name])
-        # the real worker's reply shape (worker_commands: accepted, refused, changes)
+        # the real worker's reply shape (runtime.commands: accepted, refused, changes)
         return reply_ok({"accepted": dict(args.values), "refused": {}, "changes": changes})
 
     # publishing -------------------------------------------------------------------------
