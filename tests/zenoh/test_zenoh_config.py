@@ -122,11 +122,13 @@ def test_bench_file_endpoints_reads_the_zenoh_section_alone(tmp_path: Path) -> N
     bad = tmp_path / "bad.yaml"
     for text, problem in (("bench: [", "not valid YAML"),
                           ("zenoh: 3\n", "expected a mapping for zenoh"),
-                          ("zenoh: {listen: ['tcp/0.0.0.0:7448']}\n", "unspecified address"),
                           ("zenoh: {lsiten: []}\n", "lsiten")):
         bad.write_text(text)
         with pytest.raises(ValueError, match=problem):
             bench_file_endpoints(bad)
+    bad.write_text("zenoh: {listen: ['tcp/0.0.0.0:7448']}\n")  # checked as zenoh settings
+    with pytest.raises(ValueError, match="unspecified address"):
+        bench_file_endpoints(bad).settings()
 
 
 def test_launcher_worker_ports_come_from_the_bench_file(tmp_path: Path) -> None:
