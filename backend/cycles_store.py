@@ -2,7 +2,7 @@
 
 Boundary: file access under two folders only (built-ins read-only, uploads in
 `data/cycles/`). Uploads are validated by the model's loader
-(`realtime_worker.cycles_io.load_cycle_csv`, raising `CycleFileError` with (line, message)
+(`realtime_worker.io.cycle_files.load_cycle_csv`, raising `CycleFileError` with (line, message)
 pairs); without that module a strict interim check with the same error shape is used.
 """
 
@@ -15,6 +15,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from realtime_worker.contract.units import KMH_PER_MPS
 
 
 class CycleInvalid(ValueError):
@@ -74,7 +76,7 @@ def _interim_validate(text: str) -> tuple[list[float], list[float]]:
 def _validate(text: str) -> dict[str, Any]:
     """Run the model's loader on the text; return its statistics."""
     try:
-        from realtime_worker.cycles_io import CycleFileError, cycle_stats, load_cycle_csv
+        from realtime_worker.io.cycle_files import CycleFileError, cycle_stats, load_cycle_csv
     except ImportError:  # the worker package without the cycle loader: strict interim check
         times, speeds = _interim_validate(text)
         return _stats(times, speeds)
@@ -90,7 +92,7 @@ def _validate(text: str) -> dict[str, Any]:
 
 
 def _stats(times: list[float], speeds_kmh: list[float]) -> dict[str, Any]:
-    distance_m = sum((t1 - t0) * (v0 + v1) / 2 / 3.6 for t0, t1, v0, v1 in
+    distance_m = sum((t1 - t0) * (v0 + v1) / 2 / KMH_PER_MPS for t0, t1, v0, v1 in
                      zip(times, times[1:], speeds_kmh, speeds_kmh[1:], strict=False))
     return {"n_samples": len(times), "duration_s": times[-1] - times[0],
             "distance_km": distance_m / 1000.0, "v_max_kmh": max(speeds_kmh),

@@ -6,11 +6,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from realtime_worker.config import VehicleConfigError, vehicle_path
-from realtime_worker.cycles_io import CycleFileError
-from realtime_worker.mapfiles import MapFileError
+from realtime_worker.io.cycle_files import CycleFileError
+from realtime_worker.io.map_files import MapFileError
+from realtime_worker.io.vehicle_files import VehicleConfigError, vehicle_path
 from realtime_worker.model.cycles import CycleError
-from realtime_worker.serve import add_parser as add_serve_parser
+from realtime_worker.runtime.serve import add_parser as add_serve_parser
 
 
 def _vehicle_arg(v: str | None) -> Path | None:
@@ -24,7 +24,7 @@ def _vehicle_arg(v: str | None) -> Path | None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from realtime_worker.offline import format_summary, simulate
+    from realtime_worker.offline.simulate import format_summary, simulate
 
     summary = simulate(
         _vehicle_arg(args.vehicle),

@@ -24,7 +24,7 @@ import zenoh
 
 from realtime_worker import contract as c
 from realtime_worker.contract.rpc import reply_error, reply_ok
-from realtime_worker.zenoh_config import ZenohSettings, build_config
+from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 
 CHANNELS = (
     c.ChannelDef("speed_target_mps", "m/s", 0.0, 60.0),
@@ -155,7 +155,7 @@ class WorkerDouble:
                              "unit": self.params[name].unit, "accepted": True, "reason": ""}
             self._event(c.EventKind.PARAM, c.Severity.INFO, f"{name}: {old} -> {value}",
                         changes[name])
-        # the real worker's reply shape (worker_commands: accepted, refused, changes)
+        # the real worker's reply shape (runtime.commands: accepted, refused, changes)
         return reply_ok({"accepted": dict(args.values), "refused": {}, "changes": changes})
 
     # publishing -------------------------------------------------------------------------

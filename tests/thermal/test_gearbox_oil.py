@@ -13,17 +13,17 @@ import math
 
 import pytest
 
-from realtime_worker.config import VEHICLES_DIR, load_vehicle, read_vehicle
-from realtime_worker.cycles_io import load_cycle
-from realtime_worker.ice_setup import build_simulation, ice_choice
+from realtime_worker.contract.units import RPM_PER_RAD_S
+from realtime_worker.io.cycle_files import load_cycle
+from realtime_worker.io.vehicle_files import VEHICLES_DIR, load_vehicle, read_vehicle
 from realtime_worker.model.gearbox_oil import GearboxOil, GearboxOilParams, GearboxOilSetup
 from realtime_worker.model.simulation import CHANNEL_INDEX
+from realtime_worker.setup.build import build_simulation, ice_choice
 
 # EA211 1.4 TSI: 250 N m, 110 kW (docs/vehicle_data.md)
 T_MAX_NM, P_MAX_W = 250.0, 110e3
 P = GearboxOilParams.co2mpas(T_MAX_NM, P_MAX_W)
 CONV = VEHICLES_DIR / "golf_tsi_conventional.yaml"
-RPM = 30.0 / math.pi
 
 
 def _co2mpas(temp: str) -> tuple[float, float, float]:
@@ -45,13 +45,13 @@ def test_drive_extra_is_co2mpas_cold_minus_hot_torque_in() -> None:
     oil = _oil(313.15)
     assert oil.weight() == pytest.approx(1.0)
     for t_nm, w in ((0.0, 100.0), (30.0, 200.0), (120.0, 300.0), (250.0, 500.0)):
-        n = w * RPM
+        n = w * RPM_PER_RAD_S
         t_in = {k: (t_nm - b * n - a) / c for k, (a, b, c) in
                 ((k, _co2mpas(k)) for k in ("hot", "cold"))}
         expected = t_in["cold"] - t_in["hot"]
         assert oil.extra_loss_nm(w, t_nm, 2.0) == pytest.approx(expected, rel=1e-9)
     # hand figure: 30 N m at 2000 rpm -> 0.3142 + 0.4205 + 0.1732 = 0.908 N m
-    assert oil.extra_loss_nm(2000.0 / RPM, 30.0, 2.0) == pytest.approx(0.908, abs=5e-4)
+    assert oil.extra_loss_nm(2000.0 / RPM_PER_RAD_S, 30.0, 2.0) == pytest.approx(0.908, abs=5e-4)
 
 
 def test_coast_extra_is_co2mpas_cold_minus_hot_power_in() -> None:
@@ -67,7 +67,7 @@ def test_coast_extra_is_co2mpas_cold_minus_hot_power_in() -> None:
         p_in = {}
         for k in ("hot", "cold"):
             a, b, c = _co2mpas(k)
-            p_in[k] = (c * t_out - b * w_out * RPM - a) * w_out
+            p_in[k] = (c * t_out - b * w_out * RPM_PER_RAD_S - a) * w_out
         # less power arrives at the input when cold: the extra loss power
         extra_w = p_in["hot"] - p_in["cold"]
         assert extra_w < 0.0  # P_in is negative (power flows to the input); more negative hot
@@ -178,7 +178,7 @@ def _conv_doc() -> dict:
 def test_vehicle_file_switches_and_tunes_the_gearbox_oil() -> None:
     """gearbox.cold_loss off: warm maps, no oil state (the channel NaN) even with the thermal
     ICE; the heat capacity and cooling terms from the file reach the model."""
-    from realtime_worker.config import parse_vehicle, to_params
+    from realtime_worker.io.vehicle_files import parse_vehicle, to_params
 
     vp = load_vehicle(CONV)
     doc = _conv_doc()
@@ -202,7 +202,7 @@ def test_vehicle_file_switches_and_tunes_the_gearbox_oil() -> None:
 
 
 def test_bad_gearbox_oil_settings_are_refused_naming_the_key() -> None:
-    from realtime_worker.config import VehicleConfigError, parse_vehicle
+    from realtime_worker.io.vehicle_files import VehicleConfigError, parse_vehicle
 
     for key, bad in (("cold_loss", "maybe"), ("oil_heat_capacity_j_k", 0.0),
                      ("oil_ambient_w_k", -1.0), ("oil_ambient_w_k_per_mps", float("nan"))):
@@ -214,7 +214,7 @@ def test_bad_gearbox_oil_settings_are_refused_naming_the_key() -> None:
 
 def test_bare_yaml_off_switches_the_cold_loss_off(tmp_path) -> None:
     """YAML 1.1 reads `cold_loss: off` as the boolean false: taken as "off"."""
-    from realtime_worker.config import read_vehicle
+    from realtime_worker.io.vehicle_files import read_vehicle
 
     p = tmp_path / "v.yaml"
     p.write_text(CONV.read_text().replace("  cold_loss: co2mpas\n", "  cold_loss: off\n"))

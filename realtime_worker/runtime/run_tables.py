@@ -1,6 +1,7 @@
 """What a worker run is made of, as data: recorded channels, live parameters, run.json.
 
-Boundary: tables and pure helpers for ``realtime_worker.worker``; no threads, no bus, no zenoh.
+Boundary: tables and pure helpers for ``realtime_worker.runtime.worker``; no threads, no bus,
+no zenoh.
 The recorded row of one step is ``sim.sample`` (the model's CHANNELS) followed by
 ``BENCH_CHANNELS`` (what the bench measured, what the model commanded, loop lateness), in
 this order; the same layout is the telemetry schema and the limit monitor's index space.
@@ -14,10 +15,10 @@ from dataclasses import replace
 from typing import Any
 
 from realtime_worker import contract as c
-from realtime_worker.bench.interface import EcuParam
-from realtime_worker.bench.virtual_plant import ECU_PARAMS
+from realtime_worker.contract import ParamType
+from realtime_worker.contract.ecu_params import ECU_PARAMS, EcuParam
 from realtime_worker.model.simulation import CHANNELS, Channel, Simulation
-from realtime_worker.params import Ack, ParamDef, ParamGroup, ParamType, Value
+from realtime_worker.runtime.param_store import Ack, ParamDef, ParamGroup, Value
 
 BENCH_CHANNELS: tuple[Channel, ...] = (
     Channel("bench_ice_torque_nm", "N*m", -200.0, 450.0, "measured ICE torque"),
@@ -81,20 +82,9 @@ _DRIVER = {
     "ki_n_per_m": ("N/m", "driver model: integral gain on the speed error"),
     "kd_n_s_per_m": ("N*s/m", "driver model: derivative gain on the speed error"),
 }
-# ICE-ECU calibration labels: bounds are the ECU's (the ECU refuses beyond them as well).
-ECU_NAMES: dict[str, EcuParam] = {
-    "ice_ecu_ignition_offset_deg": EcuParam.IGNITION_OFFSET_DEG,
-    "ice_ecu_lambda_target": EcuParam.LAMBDA_TARGET,
-    "ice_ecu_idle_speed_target_rpm": EcuParam.IDLE_SPEED_TARGET_RPM,
-    "ice_ecu_rev_limit_rpm": EcuParam.REV_LIMIT_RPM,
-}
-# name: (unit, description), sent to the engine's ECU over CAN
-_ECU = {
-    "ice_ecu_ignition_offset_deg": ("deg", "ICE-ECU: ignition timing offset from the base map"),
-    "ice_ecu_lambda_target": ("1", "ICE-ECU: air-fuel ratio target (1 = stoichiometric)"),
-    "ice_ecu_idle_speed_target_rpm": ("rpm", "ICE-ECU: idle speed target"),
-    "ice_ecu_rev_limit_rpm": ("rpm", "ICE-ECU: rev limiter (frozen while the engine fires)"),
-}
+# ICE-ECU calibration labels (contract/ecu_params.py), sent to the engine's ECU over CAN:
+# bounds are the ECU's (the ECU refuses beyond them as well).
+ECU_NAMES: dict[str, EcuParam] = {spec.name: spec.param for spec in ECU_PARAMS.values()}
 
 
 def param_defs(sim: Simulation) -> list[ParamDef]:
@@ -114,19 +104,17 @@ def param_defs(sim: Simulation) -> list[ParamDef]:
         out.append(ParamDef(name=f"driver_{name}", type=ParamType.FLOAT, unit=unit, lo=0.0,
                             hi=max(10.0 * v, 1.0), default=v, live=True,
                             group=ParamGroup.DRIVER, description=text))
-    for name, pid in ECU_NAMES.items():
-        spec = ECU_PARAMS[pid.value]
-        unit, text = _ECU[name]
-        out.append(ParamDef(name=name, type=ParamType.FLOAT, unit=unit, lo=spec.minimum,
-                            hi=spec.maximum, default=spec.default,
+    for spec in ECU_PARAMS.values():
+        out.append(ParamDef(name=spec.name, type=ParamType.FLOAT, unit=spec.unit,
+                            lo=spec.minimum, hi=spec.maximum, default=spec.default,
                             live=spec.writable_while_running, group=ParamGroup.ICE_ECU,
-                            description=text))
+                            description=spec.description))
     return out
 
 
 def schema_params(defs: Sequence[ParamDef], values: Mapping[str, Value]
                   ) -> tuple[c.ParamDef, ...]:
-    return tuple(c.ParamDef(name=d.name, type=c.ParamType(d.type.value), unit=d.unit, lo=d.lo,
+    return tuple(c.ParamDef(name=d.name, type=d.type, unit=d.unit, lo=d.lo,
                             hi=d.hi, live=d.live, group=d.group.value, value=values[d.name],
                             choices=d.choices, default=d.default, description=d.description)
                  for d in defs)

@@ -18,12 +18,18 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
-from realtime_worker.config import PROJECT_ROOT, GearboxCfg, VehicleCfg, VehicleConfigError
-from realtime_worker.mapfiles import MapFileError, load_map_set
+from realtime_worker.contract import IceModel
+from realtime_worker.contract.units import ZERO_C_K
+from realtime_worker.io.map_files import MapFileError, load_map_set
+from realtime_worker.io.vehicle_files import (
+    PROJECT_ROOT,
+    GearboxCfg,
+    VehicleCfg,
+    VehicleConfigError,
+)
 from realtime_worker.model.catalyst import Catalyst, CatalystParams
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.gearbox_oil import GearboxOilParams, GearboxOilSetup
@@ -34,15 +40,8 @@ from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.simulation import IceSource, Simulation
 from realtime_worker.model.thermal_params import EngineGeometry, OilVogel, ThermalParams
 
-C_TO_K = 273.15
 DEFAULT_SOAK_C = 23.0
 DEFAULT_ICE_MAPS = PROJECT_ROOT / "maps" / "ice_1p4tsi"  # holds wall_heat_share
-
-
-class IceModel(Enum):
-    MAP = "map"
-    THERMAL = "thermal"
-    FMU = "fmu"
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,7 +49,7 @@ class IceChoice:
     model: IceModel = IceModel.MAP
     fmu_path: Path | None = None
     fmu_mapping_path: Path | None = None
-    ambient_k: float = DEFAULT_SOAK_C + C_TO_K
+    ambient_k: float = DEFAULT_SOAK_C + ZERO_C_K
     start_temp_k: float | None = None  # cold-start soak; None = ambient
     hot_start: bool = False
     maps_folder: Path = DEFAULT_ICE_MAPS
@@ -99,8 +98,8 @@ def ice_choice(
         model=kind,
         fmu_path=_abs(fmu_p) if fmu_p is not None else None,
         fmu_mapping_path=_abs(map_p) if map_p is not None else None,
-        ambient_k=(ic.ambient_temp_c if ic is not None else DEFAULT_SOAK_C) + C_TO_K,
-        start_temp_k=None if t_start_c is None else t_start_c + C_TO_K,
+        ambient_k=(ic.ambient_temp_c if ic is not None else DEFAULT_SOAK_C) + ZERO_C_K,
+        start_temp_k=None if t_start_c is None else t_start_c + ZERO_C_K,
         hot_start=is_hot,
         maps_folder=_abs(ic.maps) if ic is not None else DEFAULT_ICE_MAPS,
         gearbox=cfg.gearbox if cfg is not None else None,
@@ -161,14 +160,14 @@ def gearbox_oil_setup(choice: IceChoice, vp: VehicleParams) -> GearboxOilSetup |
 class FmuLink:
     """Steps an FmuIce before each model step and feeds its outputs into the Simulation.
 
-    The same call in the offline runner (``offline._run``) and the worker's loop
+    The same call in the offline runner (``offline.simulate._run``) and the worker's loop
     (``Worker._step``): ``before_step()`` right before every ``sim.step()``. It also times
     the FMU round trip (set inputs, doStep, get outputs) of every step: ``cost()``."""
 
     __slots__ = ("fmu", "sim", "_pedal", "_inputs", "steps", "cost_sum_ns", "cost_max_ns")
 
     def __init__(self, fmu: Any, sim: Simulation, uses_pedal: bool) -> None:
-        from realtime_worker.fmu_ice import FmuIceInputs
+        from realtime_worker.io.fmu_ice import FmuIceInputs
 
         self.fmu = fmu
         self.sim = sim
@@ -225,7 +224,7 @@ FMU_PROBE_STEPS = 200
 def probe_fmu_step_us(choice: IceChoice, dt_s: float, steps: int = FMU_PROBE_STEPS) -> float:
     """Median cost [us] of one FMU round trip (set inputs, doStep, get outputs), measured on a
     separate, throw-away instance of the run's FMU at idle (speed 84 rad/s, 0 N m)."""
-    from realtime_worker.fmu_ice import FmuIce, FmuIceInputs, load_mapping
+    from realtime_worker.io.fmu_ice import FmuIce, FmuIceInputs, load_mapping
 
     assert choice.fmu_path is not None and choice.fmu_mapping_path is not None
     inp = FmuIceInputs(speed_rad_s=84.0, torque_demand_nm=0.0, coolant_temp_k=363.15,
@@ -267,7 +266,7 @@ def build_simulation(
     if choice.model is IceModel.THERMAL:
         return Simulation(vp, cycle, dt_s, IceSource.THERMAL, thermal_setup(choice),
                           gearbox_oil_setup(choice, vp)), None
-    from realtime_worker.fmu_ice import FmuIce, FmuInput, load_mapping
+    from realtime_worker.io.fmu_ice import FmuIce, FmuInput, load_mapping
 
     assert choice.fmu_path is not None and choice.fmu_mapping_path is not None
     if not choice.fmu_path.is_file():
