@@ -1,9 +1,10 @@
 """FMU slot for a detailed ICE model: FMI 2.0 co-simulation through fmpy.
 
 Boundary: this module does I/O (unzips the FMU, loads its shared library), so it lives
-outside ``model/``. The worker builds an ``FmuIce`` before the run (validation, extraction,
-instantiation are slow and may fail: they must fail there, never in the loop) and then calls
-``step`` once per model step.
+outside ``model/``. The run's setup builds an ``FmuIce`` before the run (validation,
+extraction, instantiation are slow and may fail: they must fail there, never in the loop) and
+wraps it in :class:`FmuEngine`, the FMU variant of the model's ICE protocol, which the
+simulation steps once per model step like any other ICE.
 
 Mapping: a YAML file (validated by pydantic, unknown keys rejected) names the FMU variable for
 each model-side signal::
@@ -27,6 +28,7 @@ Real. All problems are collected and reported together in one ``FmuMappingError`
 from __future__ import annotations
 
 import shutil
+import time
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -37,6 +39,8 @@ import yaml  # type: ignore[import-untyped]
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
 from realtime_worker import yaml_unique
+from realtime_worker.model.ice import WARM_ENGINE_K, IceKind, MeasuredIce
+from realtime_worker.model.params import IceParams
 
 
 class FmuMappingError(ValueError):
@@ -106,8 +110,8 @@ class FmuIceInputs:
     speed_rad_s: float
     torque_demand_nm: float = 0.0
     pedal_share: float = 0.0
-    coolant_temp_k: float = 363.15
-    oil_temp_k: float = 363.15
+    coolant_temp_k: float = WARM_ENGINE_K
+    oil_temp_k: float = WARM_ENGINE_K
     ambient_k: float = 296.15
 
 
@@ -233,3 +237,56 @@ class FmuIce:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+class FmuEngine(MeasuredIce):
+    """The FMU ICE variant (``model.ice.Ice``): a measured ICE whose measurement is the FMU's
+    output, stepped in ``step`` with this step's crank speed, the ECU's torque target (or
+    the pedal for it) and the engine temperatures the model knows (warm when none).
+
+    It also times the FMU round trip (set inputs, doStep, get outputs) of every step:
+    ``cost()``. ``close()`` frees the FMU."""
+
+    __slots__ = ("fmu", "_pedal", "steps", "cost_sum_ns", "cost_max_ns")
+    kind = IceKind.FMU
+
+    def __init__(self, p: IceParams, fmu: FmuIce, uses_pedal: bool) -> None:
+        super().__init__(p)
+        self.fmu = fmu
+        self._pedal = uses_pedal
+        self.steps = 0
+        self.cost_sum_ns = 0
+        self.cost_max_ns = 0
+
+    def cost(self) -> dict[str, float | int]:
+        """FMU step cost so far (mean and max in us), for run.json / summary."""
+        n = self.steps
+        return {"steps": n, "mean_us": self.cost_sum_ns / n / 1e3 if n else 0.0,
+                "max_us": self.cost_max_ns / 1e3}
+
+    def step(self, dt_s: float, w_rad_s: float, t_target_nm: float, enable: bool) -> None:
+        tgt = t_target_nm if enable else 0.0
+        cool, oil = self.coolant_temp_k, self.oil_temp_k
+        inp = FmuIceInputs(
+            speed_rad_s=w_rad_s if w_rad_s > 0.0 else 0.0,
+            torque_demand_nm=tgt,
+            pedal_share=self.pedal_for_torque(w_rad_s, tgt) if self._pedal and enable
+            else 0.0,
+            coolant_temp_k=cool if cool == cool else WARM_ENGINE_K,
+            oil_temp_k=oil if oil == oil else WARM_ENGINE_K,
+        )
+        t0 = time.perf_counter_ns()
+        out = self.fmu.step(self.steps * dt_s, dt_s, inp)
+        ns = time.perf_counter_ns() - t0
+        self.steps += 1
+        self.cost_sum_ns += ns
+        if ns > self.cost_max_ns:
+            self.cost_max_ns = ns
+        if enable:
+            self.measure(out.torque_nm, max(out.fuel_rate_kg_s, 0.0))
+        else:  # ICE off: no fuel, dragged by the map's motoring friction
+            self.measure(-self.friction_nm(w_rad_s), 0.0)
+        MeasuredIce.step(self, dt_s, w_rad_s, t_target_nm, enable)
+
+    def close(self) -> None:
+        self.fmu.close()

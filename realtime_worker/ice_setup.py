@@ -3,36 +3,42 @@
 The boundary between the run's choice and the pure model (issue 6). It reads the wall-heat
 map, computes the hot-start state, opens and validates the FMU, and builds the Simulation:
 
-- ``map``: ``Simulation(..., IceSource.MAP)``, unchanged.
-- ``thermal``: ``IceSource.THERMAL`` with a :class:`ThermalIceSetup` (model/ice_thermal_link.py).
-- ``fmu``: the FMU does I/O (fmpy), so it stays out of ``model/``. :class:`FmuLink` steps it
-  before every model step with the model's crank speed, the ECU's torque target and the
-  engine temperatures, and feeds torque and fuel flow through
-  ``Simulation.set_measured_ice`` exactly like a bench measurement (``IceSource.FMU`` behaves
-  as ``IceSource.BENCH`` inside the step). The FMU and its mapping are validated when the run
-  is built, before the first step; a mismatch raises :class:`FmuMappingError` / ValueError.
+Each choice is one variant of the model's ICE protocol (``model/ice.py``), handed to the
+Simulation, which steps it once per model step:
+
+- ``map``: :class:`MapIce`.
+- ``thermal``: :class:`ThermalIce` with a :class:`ThermalIceSetup` (model/ice_thermal_link.py).
+- ``fmu``: the FMU does I/O (fmpy), so it stays out of ``model/``: :class:`FmuEngine`
+  (fmu_ice.py) steps it with the model's crank speed, the ECU's torque target and the engine
+  temperatures and takes its torque and fuel flow like a bench measurement. The FMU and its
+  mapping are validated when the run is built, before the first step; a mismatch raises
+  :class:`FmuMappingError` / ValueError.
+- the bench (``bench=True``): :class:`MeasuredIce`, fed by the worker from the bench link.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, replace
 from enum import Enum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from realtime_worker.config import PROJECT_ROOT, GearboxCfg, VehicleCfg, VehicleConfigError
 from realtime_worker.mapfiles import MapFileError, load_map_set
 from realtime_worker.model.catalyst import Catalyst, CatalystParams
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.gearbox_oil import GearboxOilParams, GearboxOilSetup
+from realtime_worker.model.ice import MapIce, MeasuredIce
 from realtime_worker.model.ice_thermal import ThermalEngine, ThermalState
-from realtime_worker.model.ice_thermal_link import ThermalIceSetup
+from realtime_worker.model.ice_thermal_link import ThermalIce, ThermalIceSetup
 from realtime_worker.model.maps import Table2D
 from realtime_worker.model.params import VehicleParams
-from realtime_worker.model.simulation import IceSource, Simulation
+from realtime_worker.model.simulation import Simulation
 from realtime_worker.model.thermal_params import EngineGeometry, OilVogel, ThermalParams
+
+if TYPE_CHECKING:  # fmpy is imported only by FMU runs
+    from realtime_worker.fmu_ice import FmuEngine
 
 C_TO_K = 273.15
 DEFAULT_SOAK_C = 23.0
@@ -158,64 +164,6 @@ def gearbox_oil_setup(choice: IceChoice, vp: VehicleParams) -> GearboxOilSetup |
     return GearboxOilSetup(params, t0, choice.ambient_k)
 
 
-class FmuLink:
-    """Steps an FmuIce before each model step and feeds its outputs into the Simulation.
-
-    The same call in the offline runner (``offline._run``) and the worker's loop
-    (``Worker._step``): ``before_step()`` right before every ``sim.step()``. It also times
-    the FMU round trip (set inputs, doStep, get outputs) of every step: ``cost()``."""
-
-    __slots__ = ("fmu", "sim", "_pedal", "_inputs", "steps", "cost_sum_ns", "cost_max_ns")
-
-    def __init__(self, fmu: Any, sim: Simulation, uses_pedal: bool) -> None:
-        from realtime_worker.fmu_ice import FmuIceInputs
-
-        self.fmu = fmu
-        self.sim = sim
-        self._pedal = uses_pedal
-        self._inputs = FmuIceInputs
-        self.steps = 0
-        self.cost_sum_ns = 0
-        self.cost_max_ns = 0
-
-    def cost(self) -> dict[str, float | int]:
-        """FMU step cost so far (mean and max in us), for run.json / summary."""
-        n = self.steps
-        return {"steps": n, "mean_us": self.cost_sum_ns / n / 1e3 if n else 0.0,
-                "max_us": self.cost_max_ns / 1e3}
-
-    def before_step(self) -> None:
-        sim = self.sim
-        w = sim.crank_speed_setpoint_rad_s
-        o = sim.last_out
-        enable = o is not None and o.ice_enable
-        tgt = o.t_ice_target_nm if enable and o is not None else 0.0
-        ecu = sim.ecu
-        cool = ecu.coolant_temp_k if ecu is not None else math.nan
-        oil = ecu.oil_temp_k if ecu is not None else math.nan
-        inp = self._inputs(
-            speed_rad_s=w if w > 0.0 else 0.0,
-            torque_demand_nm=tgt,
-            pedal_share=sim.ice_pedal_setpoint if self._pedal else 0.0,
-            coolant_temp_k=cool if cool == cool else 363.15,
-            oil_temp_k=oil if oil == oil else 363.15,
-        )
-        t0 = time.perf_counter_ns()
-        out = self.fmu.step(sim.t_s, sim.dt_s, inp)
-        ns = time.perf_counter_ns() - t0
-        self.steps += 1
-        self.cost_sum_ns += ns
-        if ns > self.cost_max_ns:
-            self.cost_max_ns = ns
-        if enable:
-            sim.set_measured_ice(out.torque_nm, max(out.fuel_rate_kg_s, 0.0))
-        else:  # ICE off: no fuel, dragged by the map's motoring friction
-            sim.set_measured_ice(-sim.ice.friction_nm(w), 0.0)
-
-    def close(self) -> None:
-        self.fmu.close()
-
-
 # A 1 kHz step has 1000 us: the model (~45-75 us), recorder hand-off, telemetry and the bench
 # link take their share; an FMU costing more than this per step cannot keep real time.
 FMU_REALTIME_BUDGET_US = 400.0
@@ -254,25 +202,25 @@ def check_fmu_realtime(choice: IceChoice, dt_s: float,
 
 def build_simulation(
     vp: VehicleParams, cycle: Cycle, dt_s: float, choice: IceChoice, bench: bool = False
-) -> tuple[Simulation, FmuLink | None]:
-    """The run's Simulation (and the FMU link to call before each step, for ``fmu``).
+) -> tuple[Simulation, FmuEngine | None]:
+    """The run's Simulation (and, for ``fmu``, its FMU ICE: ``cost()``, ``close()`` after).
 
     Everything that can be wrong (maps, FMU, mapping) fails here, before the run starts.
     ``bench``: the real engine supplies torque/fuel; the ICE choice is then ignored.
     """
     if bench:
-        return Simulation(vp, cycle, dt_s, IceSource.BENCH), None
+        return Simulation(vp, cycle, dt_s, MeasuredIce(vp.ice)), None
     if choice.model is IceModel.MAP:
-        return Simulation(vp, cycle, dt_s, IceSource.MAP), None
+        return Simulation(vp, cycle, dt_s, MapIce(vp.ice)), None
     if choice.model is IceModel.THERMAL:
-        return Simulation(vp, cycle, dt_s, IceSource.THERMAL, thermal_setup(choice),
+        return Simulation(vp, cycle, dt_s, ThermalIce(vp.ice, thermal_setup(choice)),
                           gearbox_oil_setup(choice, vp)), None
-    from realtime_worker.fmu_ice import FmuIce, FmuInput, load_mapping
+    from realtime_worker.fmu_ice import FmuEngine, FmuIce, FmuInput, load_mapping
 
     assert choice.fmu_path is not None and choice.fmu_mapping_path is not None
     if not choice.fmu_path.is_file():
         raise ValueError(f"FMU file {choice.fmu_path} does not exist")
     mapping = load_mapping(choice.fmu_mapping_path)
     fmu = FmuIce(choice.fmu_path, mapping)  # validates the modelDescription first
-    sim = Simulation(vp, cycle, dt_s, IceSource.FMU)
-    return sim, FmuLink(fmu, sim, FmuInput.TORQUE_DEMAND_NM not in mapping.inputs)
+    ice = FmuEngine(vp.ice, fmu, FmuInput.TORQUE_DEMAND_NM not in mapping.inputs)
+    return Simulation(vp, cycle, dt_s, ice), ice

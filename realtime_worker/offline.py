@@ -13,7 +13,6 @@ import json
 import math
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -53,8 +52,7 @@ def run_cycle(
     else:
         sim, link = build_simulation(vp, cycle, dt_s, ice)
     try:
-        out = _run(sim, cycle, dt_s, output_rate_hz, progress, label or vp.name,
-                   link.before_step if link is not None else None)
+        out = _run(sim, cycle, dt_s, output_rate_hz, progress, label or vp.name)
         # FMU round trip per step (ice fmu), else None: is it affordable at 1 kHz?
         out.summary["fmu_step"] = link.cost() if link is not None else None
         return out
@@ -64,7 +62,7 @@ def run_cycle(
 
 
 def _run(sim: Simulation, cycle: Cycle, dt_s: float, output_rate_hz: float, progress: bool,
-         label: str, before: Callable[[], None] | None) -> RunOutput:
+         label: str) -> RunOutput:
     acc = RunSummary(cycle, dt_s)
     every = max(1, round(1.0 / (output_rate_hz * dt_s)))
     rows: list[tuple[float, ...]] = [sim.sample]
@@ -80,8 +78,6 @@ def _run(sim: Simulation, cycle: Cycle, dt_s: float, output_rate_hz: float, prog
     add = acc.add
     report_every = max(1, round(1.0 / dt_s))
     while not sim.finished:
-        if before is not None:
-            before()
         step()
         s = sim.sample
         add(s)

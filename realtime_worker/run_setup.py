@@ -31,7 +31,8 @@ from realtime_worker.config import (
     vehicle_path,
 )
 from realtime_worker.cycles_io import load_cycle
-from realtime_worker.ice_setup import FmuLink, build_simulation, check_fmu_realtime, ice_choice
+from realtime_worker.fmu_ice import FmuEngine
+from realtime_worker.ice_setup import build_simulation, check_fmu_realtime, ice_choice
 from realtime_worker.limits import LimitMonitor
 from realtime_worker.loop import Loop, LoopStatsSnapshot, Mode
 from realtime_worker.mapfiles import MapFileError
@@ -109,7 +110,7 @@ class RunCtx:
     # Recorder back-pressure (offline/accelerated only): the step waits for the writer above
     # half the queue instead of overflowing; off for the rest of the run once a wait failed.
     backpressure: bool = False
-    fmu_link: FmuLink | None = None  # ice_model fmu: step it before every sim.step()
+    fmu_link: FmuEngine | None = None  # ice_model fmu: the FMU ICE (step cost, close)
     # The live edits in force during the run, in model time: {t_s, name, old, new}; an edit
     # the ICE-ECU refused over CAN is undone by an entry back to the old value.
     param_changes: list[dict[str, Any]] = field(default_factory=list)
@@ -227,8 +228,8 @@ def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamS
     dt = cfg.loop.dt_s
     try:
         # ice_model fmu: the FMU and its mapping are validated here (FmuMappingError is a
-        # ValueError naming every problem), before anything is written; the worker's step
-        # calls fmu_link.before_step() before every sim.step(), as the offline runner does
+        # ValueError naming every problem), before anything is written; the simulation
+        # steps the FMU ICE like any other ICE
         sim, fmu_link = build_simulation(vp, cycle, dt, choice, bench=bench_source)
     except (VehicleConfigError, MapFileError) as exc:
         raise ValueError(str(exc)) from None
@@ -248,7 +249,7 @@ def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamS
 
 
 def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: str,
-                  cycle: Cycle, dt: float, sim: Simulation, fmu_link: FmuLink | None,
+                  cycle: Cycle, dt: float, sim: Simulation, fmu_link: FmuEngine | None,
                   store: ParamStore, overrides: dict[str, Any], bench_source: bool) -> RunCtx:
     defs = param_defs(sim)
     new_store = ParamStore(defs)
@@ -268,7 +269,7 @@ def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: st
     factor = args.speed_factor if mode is Mode.ACCELERATED else 1.0
     meta = {"run_id": run_id, "bench": cfg.bench, "cycle": args.cycle, "cycle_name": cycle.name,
             "cycle_duration_s": cycle.duration_s, "vehicle": args.vehicle,
-            "ice_source": args.ice_source.value, "ice_model": sim.ice_source.value,
+            "ice_source": args.ice_source.value, "ice_model": sim.ice_kind.value,
             "pace": args.pace.value, "speed_factor": factor,
             "dt_s": dt, "started_wall_s": time.time(),
             "params": params, "params_edited": edited_params(defs, params),

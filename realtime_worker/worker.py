@@ -323,8 +323,6 @@ class Worker(WorkerCommands):
                         sim.set_measured_temperatures(m.coolant_temp_k, m.oil_temp_k)
                     else:  # the watchdog stops the run; until then no torque from noise
                         sim.set_measured_ice(0.0, 0.0)
-                if r.fmu_link is not None:  # ice_model fmu: torque and fuel from the FMU
-                    r.fmu_link.before_step()
                 sim.step()
             s = sim.sample
             speed = sim.crank_speed_setpoint_rad_s

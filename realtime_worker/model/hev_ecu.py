@@ -23,7 +23,26 @@ from realtime_worker.model.battery import Battery
 from realtime_worker.model.ice import Ice, IceState
 from realtime_worker.model.params import EmParams, StrategyParams
 
-NO_SYNC = -1.0
+# Constants of the strategy below: engineering choices of this model tuned on the demo
+# vehicles (configs/vehicles), not figures of the paper; the thresholds the paper names are
+# StrategyParams (live-editable).
+MOVING_SPEED_MPS = 0.1  # above this the vehicle counts as moving (recuperation, driving)
+# standstill charging ends this far above StrategyParams.soc_standstill_charge
+STANDSTILL_CHARGE_SOC_HYSTERESIS = 0.02
+STANDSTILL_SPEED_TAU_S = 0.2  # EM speed control to the standstill-charge speed
+K0_CLOSE_SPEED_SHARE = 0.8  # standstill charge: K0 closes once the EM is at this share of speed
+# a running ICE stays on until the speed is this far below the electric-driving limit
+E_DRIVE_SPEED_HYSTERESIS_MPS = 1.0
+# the ICE is started to charge or warm up only when the driveline turns it above idle by this
+IDLE_SPEED_MARGIN = 1.1
+LOAD_INCREASE_MIN_SPEED_RAD_S = 1.0  # floor of the speed in the load-increase power limit
+BOOST_MIN_GAP_NM = 1.0  # torque gaps below this are rounding, not a boost demand
+ICE_SYNC_TAU_S = 0.15  # the just-fired ICE is brought to EM speed in about this time
+GEARBOX_SYNC_TAU_S = 0.08  # EM speed synchronisation for a gear change
+# conventional ECU: ICE torque request while braking (overrun, fuel cut) ...
+CONVENTIONAL_BRAKE_TORQUE_NM = -1.0
+# ... and the lowest speed the alternator load is computed at (no division near zero)
+ALTERNATOR_MIN_SPEED_RAD_S = 50.0
 
 
 class HevMode(Enum):
@@ -80,8 +99,7 @@ class EcuOutput:
 
 class HevEcu:
     __slots__ = ("s", "em", "k0_max_nm", "j_ice", "j_em", "out", "li_active",
-                 "charge_active", "ice_on_time_s", "t_ice_prev_nm",
-                 "coolant_temp_k", "oil_temp_k", "catalyst_heating")
+                 "charge_active", "ice_on_time_s", "t_ice_prev_nm")
 
     def __init__(
         self, s: StrategyParams, em: EmParams, k0_max_nm: float, j_ice: float, j_em: float
@@ -96,12 +114,6 @@ class HevEcu:
         self.charge_active = False
         self.ice_on_time_s = 0.0
         self.t_ice_prev_nm = 0.0
-        # engine temperatures (thermal ICE, or measured on the bench); NaN = unknown,
-        # which never triggers the warm-up rule
-        self.coolant_temp_k = math.nan
-        self.oil_temp_k = math.nan
-        # the engine ECU's catalyst-heating phase is running (thermal ICE; False otherwise)
-        self.catalyst_heating = False
 
     def em_torque_bounds(self, bat: Battery, w_em: float) -> tuple[float, float]:
         """(max motoring, max generating) EM torque within EM and battery limits."""
@@ -142,7 +154,9 @@ class HevEcu:
         t_mot_max: float,
         t_gen_max: float,
     ) -> EcuOutput:
-        """One ECU step; ``t_mot_max``/``t_gen_max`` come from :meth:`em_torque_bounds`."""
+        """One ECU step; ``t_mot_max``/``t_gen_max`` come from :meth:`em_torque_bounds`.
+
+        The operating mode is chosen here; each mode's commands are one method below."""
         s = self.s
         o = self.out
         soc = bat.soc
@@ -156,16 +170,13 @@ class HevEcu:
             self.li_active = True
         elif soc > s.soc_load_increase_off:
             self.li_active = False
-        p_dem = f_drive_dem_n * v_mps
         t_in_dem = (f_drive_dem_n - f_brake_dem_n) / k_active
-        moving = v_mps > 0.1
+        moving = v_mps > MOVING_SPEED_MPS
         o.open_driveline = False
         o.f_brake_friction_n = 0.0
         o.k0_capacity_nm = self.k0_max_nm if k0_locked else 0.0
         o.min_input_rad_s = ice.p.idle_speed_rad_s if (k0_locked and ice_running) else 0.0
         o.t_demand_in_nm = t_in_dem
-
-        # --- braking or coasting down: recuperation -------------------------------------
         # A running, coupled ICE is not shut off for the small negative demands of speed
         # holding (that would toggle it); it coasts in overrun until the driver really brakes.
         # (``o.ice_enable`` still holds the previous step's decision: an ICE start under way
@@ -175,62 +186,99 @@ class HevEcu:
             f_drive_dem_n <= 0.0 and not ice_engaged
         )
         if moving and braking:
-            o.mode = HevMode.RECUPERATION
-            o.reasons = IceOnReason.NONE
-            o.ice_enable = False
-            o.t_ice_target_nm = 0.0
-            o.k0_capacity_nm = 0.0
-            f_regen_max = t_gen_max * k_active if v_mps > s.regen_speed_min_mps else 0.0
-            f_regen = f_brake_dem_n if f_brake_dem_n < f_regen_max else f_regen_max
-            o.t_em_nm = -f_regen / k_active
-            o.f_brake_friction_n = f_brake_dem_n - f_regen
-            o.t_demand_in_nm = o.t_em_nm
-            self._sync(o, w_em, sync_target_rad_s, False, t_mot_max, t_gen_max)
-            return o
-
-        # --- standing still ---------------------------------------------------------------
-        if not moving and f_drive_dem_n <= 0.0:
+            self._recuperation(o, v_mps, f_brake_dem_n, k_active, t_gen_max)
+        elif not moving and f_drive_dem_n <= 0.0:
             o.f_brake_friction_n = f_brake_dem_n
-            if soc < s.soc_standstill_charge:
-                self.charge_active = True
-            elif soc > s.soc_standstill_charge + 0.02:
-                self.charge_active = False
-            if self.charge_active:
-                o.mode = HevMode.STANDSTILL_CHARGE
-                o.reasons = IceOnReason.STANDSTILL_CHARGE
-                o.open_driveline = True
-                o.ice_enable = True
-                o.t_demand_in_nm = 0.0
-                w_set = s.standstill_charge_speed_rad_s
-                # EM holds the speed; the ICE, once running and coupled, delivers the torque
-                t_sc = s.standstill_charge_torque_nm if (ice_running and k0_locked) else 0.0
-                o.t_ice_target_nm = t_sc
-                j = self.j_em + (self.j_ice if k0_locked else 0.0)
-                t_em = -t_sc + j * (w_set - w_em) / 0.2
-                if not k0_locked:
-                    o.k0_capacity_nm = s.k0_start_capacity_nm if w_em > 0.8 * w_set else 0.0
-                    t_em += o.k0_capacity_nm
-                    if ice_running:
-                        o.t_ice_target_nm = self._ice_sync_torque(ice, w_ice, w_em)
-                o.t_em_nm = max(-t_gen_max, min(t_mot_max, t_em))
+            if self._standstill_charge_wanted(soc):
+                self._standstill_charge(o, ice, w_ice, w_em, k0_locked, ice_running,
+                                        t_mot_max, t_gen_max)
                 return o
-            o.mode = HevMode.STANDBY
-            o.reasons = IceOnReason.NONE
-            o.ice_enable = False
-            o.t_ice_target_nm = 0.0
-            o.k0_capacity_nm = 0.0
-            o.t_em_nm = 0.0
-            o.min_input_rad_s = 0.0
-            self._sync(o, w_em, sync_target_rad_s, False, t_mot_max, t_gen_max)
-            return o
+            self._standby(o)
+        else:
+            self.charge_active = False
+            o.reasons = self._ice_on_reasons(f_drive_dem_n * v_mps, v_mps, t_in_dem, ice,
+                                             w_em, soc, ice_running, t_mot_max)
+            if not o.reasons:
+                self._electric(o, t_in_dem, t_mot_max)
+            elif not (ice_running and k0_locked):
+                self._ice_start(o, t_in_dem, ice, w_ice, w_em, ice_running, t_mot_max,
+                                t_gen_max)
+            else:
+                self._split(o, dt_s, t_in_dem, ice, w_ice, w_em, soc, t_mot_max, t_gen_max)
+                self._sync(o, w_em, sync_target_rad_s, True, t_mot_max, t_gen_max)
+                return o
+        self._sync(o, w_em, sync_target_rad_s, False, t_mot_max, t_gen_max)
+        return o
 
-        # --- driving: is the ICE needed? --------------------------------------------------
-        self.charge_active = False
+    def _recuperation(self, o: EcuOutput, v_mps: float, f_brake_dem_n: float,
+                      k_active: float, t_gen_max: float) -> None:
+        """Braking or coasting down: K0 open, ICE off, EM regen up to its limits, friction
+        brakes for the rest."""
+        s = self.s
+        o.mode = HevMode.RECUPERATION
+        o.reasons = IceOnReason.NONE
+        o.ice_enable = False
+        o.t_ice_target_nm = 0.0
+        o.k0_capacity_nm = 0.0
+        f_regen_max = t_gen_max * k_active if v_mps > s.regen_speed_min_mps else 0.0
+        f_regen = f_brake_dem_n if f_brake_dem_n < f_regen_max else f_regen_max
+        o.t_em_nm = -f_regen / k_active
+        o.f_brake_friction_n = f_brake_dem_n - f_regen
+        o.t_demand_in_nm = o.t_em_nm
+
+    def _standstill_charge_wanted(self, soc: float) -> bool:
+        s = self.s
+        if soc < s.soc_standstill_charge:
+            self.charge_active = True
+        elif soc > s.soc_standstill_charge + STANDSTILL_CHARGE_SOC_HYSTERESIS:
+            self.charge_active = False
+        return self.charge_active
+
+    def _standstill_charge(self, o: EcuOutput, ice: Ice, w_ice: float, w_em: float,
+                           k0_locked: bool, ice_running: bool, t_mot_max: float,
+                           t_gen_max: float) -> None:
+        """Charging at standstill: driving clutch open, the EM holds the charge speed, the
+        ICE, once running and coupled through K0, delivers the charging torque."""
+        s = self.s
+        o.mode = HevMode.STANDSTILL_CHARGE
+        o.reasons = IceOnReason.STANDSTILL_CHARGE
+        o.open_driveline = True
+        o.ice_enable = True
+        o.t_demand_in_nm = 0.0
+        w_set = s.standstill_charge_speed_rad_s
+        t_sc = s.standstill_charge_torque_nm if (ice_running and k0_locked) else 0.0
+        o.t_ice_target_nm = t_sc
+        j = self.j_em + (self.j_ice if k0_locked else 0.0)
+        t_em = -t_sc + j * (w_set - w_em) / STANDSTILL_SPEED_TAU_S
+        if not k0_locked:
+            o.k0_capacity_nm = (s.k0_start_capacity_nm if w_em > K0_CLOSE_SPEED_SHARE * w_set
+                                else 0.0)
+            t_em += o.k0_capacity_nm
+            if ice_running:
+                o.t_ice_target_nm = self._ice_sync_torque(ice, w_ice, w_em)
+        o.t_em_nm = max(-t_gen_max, min(t_mot_max, t_em))
+
+    def _standby(self, o: EcuOutput) -> None:
+        """At rest with nothing to do: ICE off, K0 open, no EM torque."""
+        o.mode = HevMode.STANDBY
+        o.reasons = IceOnReason.NONE
+        o.ice_enable = False
+        o.t_ice_target_nm = 0.0
+        o.k0_capacity_nm = 0.0
+        o.t_em_nm = 0.0
+        o.min_input_rad_s = 0.0
+
+    def _ice_on_reasons(self, p_dem_w: float, v_mps: float, t_in_dem: float, ice: Ice,
+                        w_em: float, soc: float, ice_running: bool,
+                        t_mot_max: float) -> IceOnReason:
+        """Driving: why the ICE is needed (none: electric driving)."""
+        s = self.s
         reasons = IceOnReason.NONE
         hyst = s.e_drive_hysteresis_w if ice_running else 0.0
-        if p_dem > s.e_drive_power_max_w - hyst:
+        if p_dem_w > s.e_drive_power_max_w - hyst:
             reasons |= IceOnReason.POWER
-        if v_mps > s.e_drive_speed_max_mps - (1.0 if ice_running else 0.0):
+        if v_mps > s.e_drive_speed_max_mps - (E_DRIVE_SPEED_HYSTERESIS_MPS if ice_running
+                                              else 0.0):
             reasons |= IceOnReason.SPEED
         if t_in_dem > t_mot_max - s.start_reserve_nm:
             reasons |= IceOnReason.TORQUE
@@ -241,69 +289,59 @@ class HevEcu:
         charge_wanted = soc < s.soc_edrive_min or (
             self.li_active and (ice_running or soc < s.soc_ice_start_for_charge)
         )
-        if charge_wanted and w_em > 1.1 * ice.p.idle_speed_rad_s:
+        turns_ice_above_idle = w_em > IDLE_SPEED_MARGIN * ice.p.idle_speed_rad_s
+        if charge_wanted and turns_ice_above_idle:
             reasons |= IceOnReason.SOC_LOW
-        # ---- warm-up rule (issue 6; added block, the strategy above is unchanged) ----------
-        # No electric driving while the coolant is below the configured minimum (off = -inf):
-        # the ICE runs to warm up, once the driveline can carry it above idle (as SOC_LOW).
-        if (self.coolant_temp_k < s.e_drive_min_coolant_temp_k
-                and w_em > 1.1 * ice.p.idle_speed_rad_s):
+        # Warm-up: no electric driving while the coolant is below the configured minimum
+        # (off = -inf; an ICE without temperatures reports NaN, which never triggers it): the
+        # ICE runs to warm up, once the driveline can carry it above idle (as SOC_LOW).
+        if ice.coolant_temp_k < s.e_drive_min_coolant_temp_k and turns_ice_above_idle:
             reasons |= IceOnReason.WARM_UP
-        # ---- end of warm-up rule ------------------------------------------------------------
         if reasons and ice_running and self.ice_on_time_s < s.ice_min_on_s:
             reasons |= IceOnReason.MIN_ON_TIME
         elif not reasons and ice_running and self.ice_on_time_s < s.ice_min_on_s:
             reasons = IceOnReason.MIN_ON_TIME
-        o.reasons = reasons
+        return reasons
 
-        if not reasons:
-            o.mode = HevMode.ELECTRIC
-            o.ice_enable = False
-            o.t_ice_target_nm = 0.0
-            o.k0_capacity_nm = 0.0
-            o.min_input_rad_s = 0.0
-            o.t_em_nm = t_in_dem if t_in_dem < t_mot_max else t_mot_max
-            self._sync(o, w_em, sync_target_rad_s, False, t_mot_max, t_gen_max)
-            return o
+    def _electric(self, o: EcuOutput, t_in_dem: float, t_mot_max: float) -> None:
+        """Electric driving: ICE off, K0 open, the EM carries the demand up to its limit."""
+        o.mode = HevMode.ELECTRIC
+        o.ice_enable = False
+        o.t_ice_target_nm = 0.0
+        o.k0_capacity_nm = 0.0
+        o.min_input_rad_s = 0.0
+        o.t_em_nm = t_in_dem if t_in_dem < t_mot_max else t_mot_max
 
+    def _ice_start(self, o: EcuOutput, t_in_dem: float, ice: Ice, w_ice: float, w_em: float,
+                   ice_running: bool, t_mot_max: float, t_gen_max: float) -> None:
+        """ICE start: the EM cranks the ICE through the slipping K0 and keeps driving."""
+        s = self.s
         o.ice_enable = True
-        if not (ice_running and k0_locked):
-            # ICE start: EM cranks the ICE through the slipping K0 and keeps driving
-            o.mode = HevMode.ICE_START
-            o.k0_capacity_nm = s.k0_start_capacity_nm
-            o.t_ice_target_nm = self._ice_sync_torque(ice, w_ice, w_em) if ice_running else 0.0
-            slip = w_ice - w_em
-            t_k0 = -s.k0_start_capacity_nm if slip < 0.0 else s.k0_start_capacity_nm
-            t_em = t_in_dem - t_k0
-            o.t_em_nm = max(-t_gen_max, min(t_mot_max, t_em))
-            o.min_input_rad_s = 0.0
-            self._sync(o, w_em, sync_target_rad_s, False, t_mot_max, t_gen_max)
-            return o
+        o.mode = HevMode.ICE_START
+        o.k0_capacity_nm = s.k0_start_capacity_nm
+        o.t_ice_target_nm = self._ice_sync_torque(ice, w_ice, w_em) if ice_running else 0.0
+        slip = w_ice - w_em
+        t_k0 = -s.k0_start_capacity_nm if slip < 0.0 else s.k0_start_capacity_nm
+        t_em = t_in_dem - t_k0
+        o.t_em_nm = max(-t_gen_max, min(t_mot_max, t_em))
+        o.min_input_rad_s = 0.0
 
-        # ICE running and coupled: split the torque
+    def _split(self, o: EcuOutput, dt_s: float, t_in_dem: float, ice: Ice, w_ice: float,
+               w_em: float, soc: float, t_mot_max: float, t_gen_max: float) -> None:
+        """ICE running and coupled: ICE only, load increase or boost, and the paper's two
+        special modes (ICE torque limit, transient smoothing)."""
+        s = self.s
+        o.ice_enable = True
         t_ice_max = ice.max_torque_nm(w_ice)
         if s.ice_torque_max_nm < t_ice_max:
             t_ice_max = s.ice_torque_max_nm
-        if self.catalyst_heating and s.cat_heating_ice_torque_max_nm < t_ice_max:
-            t_ice_max = s.cat_heating_ice_torque_max_nm  # warm-up rule (issue 6)
+        if ice.catalyst_heating and s.cat_heating_ice_torque_max_nm < t_ice_max:
+            t_ice_max = s.cat_heating_ice_torque_max_nm  # warm-up: retarded ignition acts
         t_ice = t_in_dem
         t_em = 0.0
         mode = HevMode.ICE_ONLY
         if self.li_active:
-            # Move the ICE up to its efficient load line (share of full load), at least by the
-            # minimum extra torque; the EM absorbs the surplus as generator (paper Fig. 5).
-            t_target = s.load_increase_load_share * t_ice_max
-            t_li = t_target - t_in_dem
-            if t_li < s.load_increase_torque_nm:
-                t_li = s.load_increase_torque_nm
-            head = t_ice_max - t_in_dem
-            if t_li > head:
-                t_li = head if head > 0.0 else 0.0
-            if t_li > t_gen_max:
-                t_li = t_gen_max
-            w = w_em if w_em > 1.0 else 1.0
-            if t_li * w > s.load_increase_power_max_w:
-                t_li = s.load_increase_power_max_w / w
+            t_li = self._load_increase_nm(t_in_dem, t_ice_max, w_em, t_gen_max)
             if t_li > 0.0:
                 t_ice = t_in_dem + t_li
                 t_em = -t_li
@@ -319,7 +357,7 @@ class HevEcu:
             elif t_ice < prev - step_max:
                 t_ice = prev - step_max
         gap = t_in_dem - (t_ice + t_em)
-        if gap > 1.0 and soc > s.soc_boost_min:  # ignore rounding-size gaps
+        if gap > BOOST_MIN_GAP_NM and soc > s.soc_boost_min:
             boost = gap if gap < t_mot_max - t_em else t_mot_max - t_em
             if boost > 0.0:
                 t_em += boost
@@ -328,12 +366,30 @@ class HevEcu:
         o.mode = mode
         o.t_ice_target_nm = t_ice
         o.t_em_nm = max(-t_gen_max, min(t_mot_max, t_em))
-        self._sync(o, w_em, sync_target_rad_s, True, t_mot_max, t_gen_max)
-        return o
+
+    def _load_increase_nm(self, t_in_dem: float, t_ice_max: float, w_em: float,
+                          t_gen_max: float) -> float:
+        """Extra ICE torque that moves the ICE up to its efficient load line (share of full
+        load), at least by the minimum extra torque; the EM absorbs it as generator (paper
+        Fig. 5), within the ICE's headroom, the EM and the charging power limit."""
+        s = self.s
+        t_target = s.load_increase_load_share * t_ice_max
+        t_li = t_target - t_in_dem
+        if t_li < s.load_increase_torque_nm:
+            t_li = s.load_increase_torque_nm
+        head = t_ice_max - t_in_dem
+        if t_li > head:
+            t_li = head if head > 0.0 else 0.0
+        if t_li > t_gen_max:
+            t_li = t_gen_max
+        w = w_em if w_em > LOAD_INCREASE_MIN_SPEED_RAD_S else LOAD_INCREASE_MIN_SPEED_RAD_S
+        if t_li * w > s.load_increase_power_max_w:
+            t_li = s.load_increase_power_max_w / w
+        return t_li
 
     def _ice_sync_torque(self, ice: Ice, w_ice: float, w_em: float) -> float:
         """ICE torque that brings the just-fired ICE up to EM speed (K0 then locks)."""
-        return self.j_ice * (w_em - w_ice) / 0.15
+        return self.j_ice * (w_em - w_ice) / ICE_SYNC_TAU_S
 
     def _sync(
         self,
@@ -348,7 +404,7 @@ class HevEcu:
         if target < 0.0:
             return
         j = self.j_em + (self.j_ice if ice_coupled else 0.0)
-        t = o.t_em_nm + j * (target - w_em) / 0.08
+        t = o.t_em_nm + j * (target - w_em) / GEARBOX_SYNC_TAU_S
         o.t_em_nm = max(-t_gen_max, min(t_mot_max, t))
 
 
@@ -380,11 +436,12 @@ class ConventionalEcu:
         o.t_demand_in_nm = t_in_dem
         o.f_brake_friction_n = f_brake_dem_n
         o.min_input_rad_s = ice.p.idle_speed_rad_s
-        t = t_in_dem if f_brake_dem_n <= 0.0 else -1.0
+        t = t_in_dem if f_brake_dem_n <= 0.0 else CONVENTIONAL_BRAKE_TORQUE_NM
         if t > 0.0 and ice.p.accessory_power_w > 0.0:  # the alternator load comes on top
-            t += ice.p.accessory_power_w / ice.p.alternator_efficiency / max(w_in, 50.0)
+            t += ice.p.accessory_power_w / ice.p.alternator_efficiency / max(
+                w_in, ALTERNATOR_MIN_SPEED_RAD_S)
         if sync_target_rad_s >= 0.0:
-            t += self.j_in * (sync_target_rad_s - w_in) / 0.15
+            t += self.j_in * (sync_target_rad_s - w_in) / ICE_SYNC_TAU_S
         o.t_ice_target_nm = t
         o.t_em_nm = 0.0
         return o

@@ -1,11 +1,22 @@
-"""Map-based ICE: target torque -> effective torque with air-path and turbo lags (pure).
+"""The ICE as the powertrain sees it (protocol) and its map-based and measured variants (pure).
 
-The simplest of the paper's three ICE levels. The effective (brake) torque follows the target
-through two first-order lags: the part that a naturally aspirated engine could deliver builds
-up with the intake-manifold time constant, the part above it (boost) with a turbocharger time
-constant that shrinks with engine speed. The operating range is bounded by the full-load curve,
-the friction (motoring) curve when unfuelled, an idle-speed PI controller and a fuel cut-off at
-maximum speed. Fuel rate comes from the fuel map at (speed, effective torque).
+Every ICE variant satisfies :class:`Ice`: the powertrain calls ``step`` once per model step
+with the crank speed, the ECU's torque target and enable, then reads ``torque_nm`` and
+``fuel_rate_kg_s``; ``finish`` follows the drivetrain step. The variants:
+
+* :class:`MapIce` (here): the simplest of the paper's three ICE levels. The effective
+  (brake) torque follows the target through two first-order lags: the part that a naturally
+  aspirated engine could deliver builds up with the intake-manifold time constant, the part
+  above it (boost) with a turbocharger time constant that shrinks with engine speed. The
+  operating range is bounded by the full-load curve, the friction (motoring) curve when
+  unfuelled, an idle-speed PI controller and a fuel cut-off at maximum speed. Fuel rate comes
+  from the fuel map at (speed, effective torque).
+* :class:`MeasuredIce` (here): the real engine on the test bench; torque, fuel flow and
+  temperatures are measured (``measure`` before the step), the model keeps the start state.
+* ``ThermalIce`` (``ice_thermal_link.py``): the map ICE with the friction model, the 18-node
+  thermal network and the catalyst.
+* the FMU ICE (``realtime_worker/fmu_ice.py``, outside the model because it does I/O): a
+  measured ICE whose measurement comes from an FMI co-simulation stepped in ``step``.
 
 States: OFF (no fuel, dragged by friction), CRANKING (spun up by the EM through K0 or a
 starter, no fuel until the firing speed), RUNNING.
@@ -13,8 +24,11 @@ starter, no fuel until the firing speed), RUNNING.
 
 from __future__ import annotations
 
+import math
 from enum import Enum
+from typing import Protocol, runtime_checkable
 
+from realtime_worker.model.energy import Energy
 from realtime_worker.model.params import IceParams
 
 
@@ -24,35 +38,147 @@ class IceState(Enum):
     RUNNING = 2
 
 
-class Ice:
-    __slots__ = (
-        "p",
-        "state",
-        "t_fast_nm",
-        "t_turbo_nm",
-        "idle_integral_nm",
-        "torque_nm",
-        "fuel_rate_kg_s",
-        "fuel_cut",
-        "starts",
-    )
+class IceKind(Enum):
+    """Which variant drives the crankshaft (the summary's ``ice_model``)."""
 
-    def __init__(self, p: IceParams, running: bool) -> None:
+    MAP = "map"  # simulated map-based ICE
+    BENCH = "bench"  # the real engine on the test bench: measured torque and fuel flow
+    THERMAL = "thermal"  # map ICE + friction model + 18-node thermal network
+    FMU = "fmu"  # an FMI co-simulation (realtime_worker/fmu_ice.py)
+
+
+# Warm-engine oil and coolant temperature an FMU gets while the model knows none (the map
+# ICE's maps are taken at 90 degC, model/ice_thermal_link.py HOT_REFERENCE_K).
+WARM_ENGINE_K = 363.15
+# Idle-speed PI controller: active below idle + this margin, integral clamped to this range
+IDLE_PI_WINDOW_RAD_S = 20.0
+IDLE_INTEGRAL_MAX_NM = 60.0
+# Overrun fuel cut-off above idle + this margin when the request is zero or negative
+OVERRUN_CUT_MARGIN_RAD_S = 20.0
+
+
+@runtime_checkable
+class Ice(Protocol):
+    """What the powertrain needs of an ICE, whichever variant delivers the torque."""
+
+    kind: IceKind
+    p: IceParams
+    state: IceState
+    torque_nm: float  # effective (brake) torque of this step
+    fuel_rate_kg_s: float
+    starts: int  # start counter (a change marks a new start)
+
+    @property
+    def coolant_temp_k(self) -> float:
+        """Engine coolant temperature for the HEV-ECU; NaN when the variant has none."""
+
+    @property
+    def oil_temp_k(self) -> float: ...
+
+    @property
+    def catalyst_heating(self) -> bool:
+        """The engine ECU is heating the catalyst in this step (the HEV-ECU limits load)."""
+
+    def friction_nm(self, w_rad_s: float) -> float: ...
+
+    def max_torque_nm(self, w_rad_s: float) -> float: ...
+
+    def pedal_for_torque(self, w_rad_s: float, t_target_nm: float) -> float: ...
+
+    def step(self, dt_s: float, w_rad_s: float, t_target_nm: float, enable: bool) -> None:
+        """Advance one step; sets ``torque_nm``, ``fuel_rate_kg_s`` and the state."""
+
+    def finish(self, dt_s: float, w_mean_rad_s: float, v_mean_mps: float, e: Energy) -> None:
+        """After the drivetrain step: the step's mean crank and vehicle speed (thermal
+        state, energy terms of the variant)."""
+
+    def measure(self, torque_nm: float, fuel_rate_kg_s: float) -> None:
+        """Bench (or co-simulation) measurement for the next step; ignored when simulated."""
+
+    def measure_temperatures(self, coolant_k: float, oil_k: float) -> None:
+        """Measured engine temperatures; ignored by a variant that computes its own."""
+
+    def write(self, row: IceRow) -> None:
+        """The variant's channels of the sample (engine temperatures: NaN when none)."""
+
+
+class IceRow(Protocol):
+    coolant_temp_k: float
+    oil_temp_k: float
+    friction_torque_nm: float
+    catalyst_temp_k: float
+    catalyst_heating: float
+
+
+class IceCurves:
+    """The curves and the start bookkeeping every variant shares (from ``IceParams``)."""
+
+    __slots__ = ("p", "state", "torque_nm", "fuel_rate_kg_s", "fuel_cut", "starts")
+    kind = IceKind.MAP
+
+    def __init__(self, p: IceParams, running: bool = False) -> None:
         self.p = p
         self.state = IceState.RUNNING if running else IceState.OFF
-        self.t_fast_nm = 0.0
-        self.t_turbo_nm = 0.0
-        self.idle_integral_nm = 0.0
         self.torque_nm = 0.0
         self.fuel_rate_kg_s = 0.0
         self.fuel_cut = False
         self.starts = 0
+
+    @property
+    def coolant_temp_k(self) -> float:
+        return math.nan
+
+    @property
+    def oil_temp_k(self) -> float:
+        return math.nan
+
+    @property
+    def catalyst_heating(self) -> bool:
+        return False
 
     def friction_nm(self, w_rad_s: float) -> float:
         return self.p.friction(w_rad_s) if w_rad_s > 0.0 else 0.0
 
     def max_torque_nm(self, w_rad_s: float) -> float:
         return self.p.full_load(w_rad_s)
+
+    def pedal_for_torque(self, w_rad_s: float, t_target_nm: float) -> float:
+        """Accelerator pedal for the bench: 0 = motoring (friction), 1 = full load."""
+        lo = -self.friction_nm(w_rad_s)
+        hi = self.p.full_load(w_rad_s)
+        if hi <= lo:
+            return 0.0
+        x = (t_target_nm - lo) / (hi - lo)
+        return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+
+    def finish(self, dt_s: float, w_mean_rad_s: float, v_mean_mps: float, e: Energy) -> None:
+        return None
+
+    def measure(self, torque_nm: float, fuel_rate_kg_s: float) -> None:
+        return None
+
+    def measure_temperatures(self, coolant_k: float, oil_k: float) -> None:
+        return None
+
+    def write(self, row: IceRow) -> None:
+        nan = math.nan
+        row.coolant_temp_k = nan
+        row.oil_temp_k = nan
+        row.friction_torque_nm = nan
+        row.catalyst_temp_k = nan
+        row.catalyst_heating = nan
+
+
+class MapIce(IceCurves):
+    """Map-based ICE: target torque -> effective torque with air-path and turbo lags."""
+
+    __slots__ = ("t_fast_nm", "t_turbo_nm", "idle_integral_nm")
+
+    def __init__(self, p: IceParams, running: bool = False) -> None:
+        super().__init__(p, running)
+        self.t_fast_nm = 0.0
+        self.t_turbo_nm = 0.0
+        self.idle_integral_nm = 0.0
 
     def step(self, dt_s: float, w_rad_s: float, t_target_nm: float, enable: bool) -> None:
         """Advance the torque lags and set ``torque_nm`` and ``fuel_rate_kg_s``.
@@ -77,18 +203,18 @@ class Ice:
             return
         # Idle-speed PI control as a floor under the request.
         err = p.idle_speed_rad_s - w_rad_s
-        if err > -20.0:
+        if err > -IDLE_PI_WINDOW_RAD_S:
             self.idle_integral_nm += p.idle_ki_nm * err * dt_s
             if self.idle_integral_nm < 0.0:
                 self.idle_integral_nm = 0.0
-            elif self.idle_integral_nm > 60.0:
-                self.idle_integral_nm = 60.0
+            elif self.idle_integral_nm > IDLE_INTEGRAL_MAX_NM:
+                self.idle_integral_nm = IDLE_INTEGRAL_MAX_NM
             t_idle = p.idle_kp_nm_s * err + self.idle_integral_nm
         else:
             self.idle_integral_nm = 0.0
             t_idle = 0.0
         t_req = t_target_nm if t_target_nm > t_idle else t_idle
-        overrun = t_req <= 0.0 and w_rad_s > p.idle_speed_rad_s + 20.0
+        overrun = t_req <= 0.0 and w_rad_s > p.idle_speed_rad_s + OVERRUN_CUT_MARGIN_RAD_S
         if overrun or w_rad_s >= p.max_speed_rad_s:
             self._decay(dt_s)
             self.torque_nm = -friction
@@ -113,24 +239,6 @@ class Ice:
         self.fuel_cut = False
         self.fuel_rate_kg_s = p.fuel_rate(w_rad_s, t)
 
-    def set_measured(self, torque_nm: float, fuel_rate_kg_s: float, w_rad_s: float) -> None:
-        """Bench mode: the effective torque and fuel flow are measured on the test bench."""
-        if self.state is IceState.CRANKING and w_rad_s >= self.p.firing_speed_rad_s:
-            self.state = IceState.RUNNING
-            self.starts += 1
-        self.torque_nm = torque_nm
-        self.fuel_rate_kg_s = fuel_rate_kg_s
-        self.fuel_cut = fuel_rate_kg_s <= 0.0
-
-    def pedal_for_torque(self, w_rad_s: float, t_target_nm: float) -> float:
-        """Accelerator pedal for the bench: 0 = motoring (friction), 1 = full load."""
-        lo = -self.friction_nm(w_rad_s)
-        hi = self.p.full_load(w_rad_s)
-        if hi <= lo:
-            return 0.0
-        x = (t_target_nm - lo) / (hi - lo)
-        return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
-
     def _tau_turbo(self, w_rad_s: float) -> float:
         p = self.p
         if w_rad_s <= p.turbo_speed_low_rad_s:
@@ -145,3 +253,48 @@ class Ice:
         k = dt_s / (self.p.tau_manifold_s + dt_s)
         self.t_fast_nm -= self.t_fast_nm * k
         self.t_turbo_nm -= self.t_turbo_nm * k
+
+
+class MeasuredIce(IceCurves):
+    """The engine on the test bench: torque, fuel flow and temperatures are measured.
+
+    ``measure`` (and ``measure_temperatures``) before the step; ``step`` keeps the start state
+    from the ECU's enable and the crank speed, and takes the measured values as this step's."""
+
+    __slots__ = ("measured_torque_nm", "measured_fuel_kg_s", "_coolant_k", "_oil_k")
+    kind = IceKind.BENCH
+
+    def __init__(self, p: IceParams, running: bool = False) -> None:
+        super().__init__(p, running)
+        self.measured_torque_nm = 0.0
+        self.measured_fuel_kg_s = 0.0
+        # NaN = unknown, which never triggers the HEV-ECU's warm-up rule
+        self._coolant_k = math.nan
+        self._oil_k = math.nan
+
+    @property
+    def coolant_temp_k(self) -> float:
+        return self._coolant_k
+
+    @property
+    def oil_temp_k(self) -> float:
+        return self._oil_k
+
+    def measure(self, torque_nm: float, fuel_rate_kg_s: float) -> None:
+        self.measured_torque_nm = torque_nm
+        self.measured_fuel_kg_s = fuel_rate_kg_s
+
+    def measure_temperatures(self, coolant_k: float, oil_k: float) -> None:
+        self._coolant_k = coolant_k
+        self._oil_k = oil_k
+
+    def step(self, dt_s: float, w_rad_s: float, t_target_nm: float, enable: bool) -> None:
+        self.state = (IceState.CRANKING if self.state is IceState.OFF else
+                      self.state) if enable else IceState.OFF
+        if self.state is IceState.CRANKING and w_rad_s >= self.p.firing_speed_rad_s:
+            self.state = IceState.RUNNING
+            self.starts += 1
+        fuel = self.measured_fuel_kg_s
+        self.torque_nm = self.measured_torque_nm
+        self.fuel_rate_kg_s = fuel
+        self.fuel_cut = fuel <= 0.0

@@ -36,9 +36,12 @@ import math
 from dataclasses import dataclass
 
 from realtime_worker.model.catalyst import Catalyst, CatalystParams
+from realtime_worker.model.energy import Energy
 from realtime_worker.model.friction import FrictionModel
+from realtime_worker.model.ice import IceKind, IceRow, MapIce
 from realtime_worker.model.ice_thermal import EnergyAccount, ThermalEngine, ThermalState
 from realtime_worker.model.maps import Table2D
+from realtime_worker.model.params import IceParams
 from realtime_worker.model.thermal_params import (
     ColdStartParams,
     EngineGeometry,
@@ -71,7 +74,7 @@ class ThermalIceSetup:
             raise ValueError(f"ambient_k = {self.ambient_k} K is implausible (K expected)")
 
 
-class ThermalIce:
+class ThermalCoupling:
     """Per-run state of the coupling; ``begin`` before the map ICE step, ``finish`` after."""
 
     __slots__ = (
@@ -253,3 +256,52 @@ class ThermalIce:
         if self.engine.flushes != n:
             self._catalyst_update()
         return self.engine.energy()
+
+
+class ThermalIce(MapIce):
+    """The thermal ICE variant: the map ICE driven through the coupling above (steps 1-4 of
+    the module text) inside one ``step`` / ``finish`` pair."""
+
+    __slots__ = ("link",)
+    kind = IceKind.THERMAL
+
+    def __init__(self, p: IceParams, setup: ThermalIceSetup, running: bool = False) -> None:
+        super().__init__(p, running)
+        self.link = ThermalCoupling(setup, p.fuel_lhv_j_kg)
+
+    @property
+    def coolant_temp_k(self) -> float:
+        return self.link.engine.coolant_temp_k
+
+    @property
+    def oil_temp_k(self) -> float:
+        return self.link.engine.oil_temp_k
+
+    @property
+    def catalyst_heating(self) -> bool:
+        return self.link.catalyst_heating
+
+    def step(self, dt_s: float, w_rad_s: float, t_target_nm: float, enable: bool) -> None:
+        # the torque structure asks the map for target + extra friction; the effective torque
+        # is the map torque minus it
+        link = self.link
+        d_fr = link.begin(w_rad_s, self.torque_nm)
+        tgt = t_target_nm
+        MapIce.step(self, dt_s, w_rad_s, tgt + d_fr if tgt > 0.0 else tgt, enable)
+        self.torque_nm -= d_fr
+        # cold-start enrichment and catalyst heating: more fuel for the same torque
+        self.fuel_rate_kg_s = link.cold_start_fuel(dt_s, self.fuel_rate_kg_s, self.starts)
+
+    def finish(self, dt_s: float, w_mean_rad_s: float, v_mean_mps: float, e: Energy) -> None:
+        link = self.link
+        e.ice_friction_extra += link.d_friction_nm * w_mean_rad_s * dt_s
+        link.finish(dt_s, self.torque_nm, v_mean_mps)
+
+    def write(self, row: IceRow) -> None:
+        link = self.link
+        eng = link.engine
+        row.coolant_temp_k = eng.coolant_temp_k
+        row.oil_temp_k = eng.oil_temp_k
+        row.friction_torque_nm = link.friction_nm
+        row.catalyst_temp_k = link.catalyst.temp_k
+        row.catalyst_heating = 1.0 if link.catalyst_heating else 0.0

@@ -157,7 +157,7 @@ class RunSummary:
             "wheel_energy_pos_j": e.wheel_pos,
             "wheel_energy_neg_j": e.wheel_neg,
             "soc_correction_eta_chain": eta_chain if eta_chain > 0.0 else None,
-            "ice_model": sim.ice_source.value,
+            "ice_model": sim.ice_kind.value,
             "coolant_temp_end_c": th.coolant_temp_k - 273.15 if th is not None else None,
             "oil_temp_end_c": th.oil_temp_k - 273.15 if th is not None else None,
             "friction_energy_j": th.friction_energy_j if th is not None else None,

@@ -13,7 +13,7 @@ from realtime_worker.model.clutch import ClutchState, clutch_state
 from realtime_worker.model.driver import Driver
 from realtime_worker.model.drivetrain import Coupling, DrivetrainState
 from realtime_worker.model.drivetrain import step as dt_step
-from realtime_worker.model.ice import Ice, IceState
+from realtime_worker.model.ice import IceState, MapIce
 from realtime_worker.model.params import VehicleParams
 
 
@@ -61,7 +61,7 @@ def test_em_electrical_power_motor_and_generator(hev: VehicleParams) -> None:
 # -- ICE map model ---------------------------------------------------------------------------
 def test_ice_torque_follows_first_order_lag_below_boost(hev: VehicleParams) -> None:
     ip = replace(hev.ice, tau_manifold_s=0.05)
-    ice = Ice(ip, running=True)
+    ice = MapIce(ip, running=True)
     w = 2000 * math.pi / 30
     t_target = 0.4 * ip.full_load(w)  # below the naturally aspirated share (0.55)
     dt = 0.001
@@ -76,7 +76,7 @@ def test_ice_torque_follows_first_order_lag_below_boost(hev: VehicleParams) -> N
 
 def test_ice_full_load_overrun_cutoff_and_max_speed(hev: VehicleParams) -> None:
     ip = hev.ice
-    ice = Ice(ip, running=True)
+    ice = MapIce(ip, running=True)
     w = 3000 * math.pi / 30
     for _ in range(5000):
         ice.step(0.001, w, 1000.0, True)
@@ -91,7 +91,7 @@ def test_ice_full_load_overrun_cutoff_and_max_speed(hev: VehicleParams) -> None:
 def test_ice_idle_controller_holds_idle_speed(hev: VehicleParams) -> None:
     """Free crankshaft: J dw/dt = T_ice; the idle PI settles at the idle speed."""
     ip = hev.ice
-    ice = Ice(ip, running=True)
+    ice = MapIce(ip, running=True)
     w = ip.idle_speed_rad_s - 10.0
     dt = 0.001
     for _ in range(10_000):
@@ -102,7 +102,7 @@ def test_ice_idle_controller_holds_idle_speed(hev: VehicleParams) -> None:
 
 
 def test_ice_start_states(hev: VehicleParams) -> None:
-    ice = Ice(hev.ice, running=False)
+    ice = MapIce(hev.ice, running=False)
     ice.step(0.001, 10.0, 50.0, True)
     assert ice.state is IceState.CRANKING and ice.fuel_rate_kg_s == 0.0
     ice.step(0.001, hev.ice.firing_speed_rad_s + 1.0, 50.0, True)
@@ -171,19 +171,22 @@ def test_driver_feed_forward_alone_gives_the_required_pedal(hev: VehicleParams) 
 
 def test_safe_stop_opens_clutches_zeroes_em_and_brakes_to_rest(hev: VehicleParams) -> None:
     from realtime_worker.cycles_io import load_cycle_csv
+    from realtime_worker.model.p2 import ParallelP2
     from realtime_worker.model.simulation import Simulation
 
     cyc = load_cycle_csv("time_s,speed_kmh\n0,0\n10,60\n60,60\n", name="t")
     sim = Simulation(hev, cyc, 0.001)
+    pt = sim.powertrain
+    assert isinstance(pt, ParallelP2)
     while sim.t_s < 15.0:
         sim.step()
-    assert sim.dt.v > 15.0
+    assert sim.drive.v > 15.0
     sim.safe_stop = True
     sim.step()  # one step later: pedal 0, EM torque 0, every clutch open
-    assert sim.driver.pedal_accel == 0.0 and sim.t_em_nm == 0.0
-    assert all(c.capacity_nm == 0.0 and not c.locked for c in sim.clutches)
-    assert sim.k0.capacity_nm == 0.0 and not sim.k0.locked
-    while sim.dt.v > 0.0 and sim.t_s < 40.0:
+    assert sim.driver.pedal_accel == 0.0 and pt.t_em_nm == 0.0
+    assert all(c.capacity_nm == 0.0 and not c.locked for c in pt.clutches)
+    assert pt.k0.capacity_nm == 0.0 and not pt.k0.locked
+    while sim.drive.v > 0.0 and sim.t_s < 40.0:
         sim.step()
-    assert sim.dt.v == 0.0  # braked to standstill
+    assert sim.drive.v == 0.0  # braked to standstill
     assert abs(sim.energy.residual()) < 1e-6 * max(sim.energy.fuel, 1e6)

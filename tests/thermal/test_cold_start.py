@@ -11,7 +11,7 @@ from realtime_worker.config import VEHICLES_DIR, load_vehicle, read_vehicle
 from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import build_simulation, ice_choice, thermal_setup
 from realtime_worker.model.ice_thermal import ThermalState
-from realtime_worker.model.ice_thermal_link import ThermalIce, ThermalIceSetup
+from realtime_worker.model.ice_thermal_link import ThermalCoupling, ThermalIceSetup
 from realtime_worker.model.simulation import CHANNEL_INDEX
 from realtime_worker.model.thermal_params import (
     NO_COLD_START_MEASURES,
@@ -24,15 +24,16 @@ CONV = VEHICLES_DIR / "golf_tsi_conventional.yaml"
 DEFAULT_CS = ColdStartParams()
 
 
-def _ice(t0_k: float, cs: ColdStartParams = DEFAULT_CS, cat_k: float | None = None) -> ThermalIce:
+def _ice(t0_k: float, cs: ColdStartParams = DEFAULT_CS,
+         cat_k: float | None = None) -> ThermalCoupling:
     base = thermal_setup(ice_choice(read_vehicle(CONV), "thermal"))
     setup = ThermalIceSetup(base.params, base.wall_heat_share, base.geometry, base.oil,
                             ThermalState.uniform(t0_k), 296.15, cs,
                             catalyst_initial_k=cat_k)
-    return ThermalIce(setup, LHV)
+    return ThermalCoupling(setup, LHV)
 
 
-def _no_cold_wall(th: ThermalIce) -> ThermalIce:
+def _no_cold_wall(th: ThermalCoupling) -> ThermalCoupling:
     """The unit tests below isolate the ECU measures: walls as in the hot engine."""
     th.engine.wall_factor = 1.0
     return th

@@ -11,7 +11,7 @@ import pytest
 from realtime_worker.config import VEHICLES_DIR, read_vehicle
 from realtime_worker.ice_setup import ice_choice, thermal_setup
 from realtime_worker.model.ice_thermal import ThermalEngine, ThermalState
-from realtime_worker.model.ice_thermal_link import ThermalIce, ThermalIceSetup
+from realtime_worker.model.ice_thermal_link import ThermalCoupling, ThermalIceSetup
 from realtime_worker.model.maps import Table2D
 from realtime_worker.model.thermal_params import NO_COLD_START_MEASURES, ThermalParams
 
@@ -62,7 +62,7 @@ def test_coupling_burns_the_extra_wall_heat() -> None:
                                     "thermal"))
     setup = ThermalIceSetup(base.params, base.wall_heat_share, base.geometry, base.oil,
                             ThermalState.uniform(293.15), AMB_K, NO_COLD_START_MEASURES)
-    th = ThermalIce(setup, 42.7e6)
+    th = ThermalCoupling(setup, 42.7e6)
     th.begin(200.0, 10.0)
     f_hot = 1e-3
     out = th.cold_start_fuel(0.01, f_hot, starts=0)

@@ -15,9 +15,10 @@ from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import build_simulation, ice_choice
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.hev_ecu import IceOnReason
+from realtime_worker.model.ice import MeasuredIce
 from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.results import RunSummary
-from realtime_worker.model.simulation import CHANNEL_INDEX, IceSource, Simulation
+from realtime_worker.model.simulation import CHANNEL_INDEX, Simulation
 
 DT_S = 0.01
 CONV = VEHICLES_DIR / "golf_tsi_conventional.yaml"
@@ -263,7 +264,7 @@ def test_measured_temperatures_feed_the_warm_up_rule_in_bench_mode() -> None:
     assert vp0.strategy is not None
     vp = replace(vp0, strategy=replace(vp0.strategy, e_drive_min_coolant_temp_k=333.15))
     for coolant_k, expect in ((300.0, True), (360.0, False)):
-        sim = Simulation(vp, _steady(30.0, 20.0), DT_S, IceSource.BENCH)
+        sim = Simulation(vp, _steady(30.0, 20.0), DT_S, MeasuredIce(vp.ice))
         seen = IceOnReason.NONE
         while not sim.finished:
             sim.set_measured_temperatures(coolant_k, coolant_k)
@@ -271,12 +272,6 @@ def test_measured_temperatures_feed_the_warm_up_rule_in_bench_mode() -> None:
             sim.step()
             seen |= _reasons(sim)
         assert bool(seen & IceOnReason.WARM_UP) is expect
-
-
-def test_thermal_source_needs_its_setup() -> None:
-    vp = load_vehicle(CONV)
-    with pytest.raises(ValueError, match="ThermalIceSetup"):
-        Simulation(vp, _steady(30.0, 20.0), DT_S, IceSource.THERMAL)
 
 
 def test_map_ice_summary_has_no_thermal_values() -> None:

@@ -54,17 +54,17 @@ def test_measured_temperatures_reach_the_hev_ecu(tmp_path: Path, cycle_csv: Path
     with _worker(tmp_path) as w:
         _run(w, cycle_csv, "temps", ice_source="bench", pace="offline")
         assert w._shown.value == "finished"
-        ecu = w.last_run.sim.ecu
-        assert ecu is not None
+        ice = w.last_run.sim.ice
         with MDF(tmp_path / "data/runs/temps/recording.mf4") as mdf:
             coolant = mdf.get("bench_coolant_temp_k").samples
             oil = mdf.get("bench_oil_temp_k").samples
             valid = mdf.get("bench_valid").samples
-        # the ECU holds the last valid measurement (the virtual engine's, ~20 degC soak)
+        # the measured ICE, which the HEV-ECU reads, holds the last valid measurement (the
+        # virtual engine's, ~20 degC soak)
         last = np.flatnonzero(valid > 0.5)[-1]
-        assert 270.0 < ecu.coolant_temp_k < 320.0
-        assert ecu.coolant_temp_k == float(coolant[last])
-        assert ecu.oil_temp_k == float(oil[last])
+        assert 270.0 < ice.coolant_temp_k < 320.0
+        assert ice.coolant_temp_k == float(coolant[last])
+        assert ice.oil_temp_k == float(oil[last])
 
 
 class _SlowJournal:

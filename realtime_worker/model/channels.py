@@ -1,0 +1,116 @@
+"""The model's recorded channels, declared once (pure).
+
+Each field of :class:`Sample` is one channel: its name, and through :func:`channel` its unit,
+plausible range and description. ``CHANNELS`` (recording, telemetry schema, limit monitor)
+is read from these fields in their order, and ``Sample.values`` builds the recorded tuple by
+field name, so the declaration and the values cannot drift apart. The components write
+their own channels into the sample by name each step (``Powertrain.write`` and
+``Simulation._write_sample``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from enum import Enum
+from operator import attrgetter
+
+from realtime_worker.model.clutch import ClutchState
+from realtime_worker.model.gearbox import ShiftPhase
+from realtime_worker.model.hev_ecu import HevMode
+
+
+@dataclass(frozen=True, slots=True)
+class Channel:
+    name: str
+    unit: str
+    lo: float  # plausible range, for plots and plausibility checks
+    hi: float
+    description: str = ""
+    # (value, text) of a state channel: the MDF4 value-to-text conversion of the channel
+    value_texts: tuple[tuple[int, str], ...] = ()
+
+
+def state_names(states: type[Enum]) -> tuple[tuple[int, str], ...]:
+    """(value, name) of each member of an integer-valued state enum: the one naming of states
+    in recordings, events and status (``HevMode.ELECTRIC`` -> ``(1, "electric")``)."""
+    return tuple((int(m.value), m.name.lower()) for m in states)
+
+
+def channel(unit: str, lo: float, hi: float, description: str,
+            value_texts: tuple[tuple[int, str], ...] = ()) -> float:
+    """A :class:`Sample` field with its channel declaration (default value 0.0)."""
+    return field(default=0.0, metadata={"unit": unit, "lo": lo, "hi": hi,
+                                        "description": description,
+                                        "value_texts": value_texts})
+
+
+@dataclass(slots=True)
+class Sample:
+    """The values of every channel after a step (one object per simulation, overwritten)."""
+
+    time_s: float = channel("s", 0.0, 1e6, "model time")
+    speed_target_mps: float = channel("m/s", 0.0, 80.0, "trace target speed")
+    speed_mps: float = channel("m/s", 0.0, 80.0, "vehicle speed (Eq. 9)")
+    distance_m: float = channel("m", 0.0, 1e7, "distance (Eq. 10)")
+    accel_mps2: float = channel("m/s^2", -10.0, 10.0, "vehicle acceleration (Eq. 8)")
+    grade_rad: float = channel("rad", -0.5, 0.5, "road grade")
+    pedal_accel: float = channel("1", 0.0, 1.0, "accelerator pedal")
+    pedal_brake: float = channel("1", 0.0, 1.0, "brake pedal")
+    traction_force_n: float = channel("N", -2e4, 2e4,
+                                      "powertrain force at the wheels, net of gearbox loss")
+    brake_force_n: float = channel("N", 0.0, 3e4, "friction brake force")
+    f_roll_n: float = channel("N", 0.0, 2e3, "rolling resistance (Eq. 2)")
+    f_air_n: float = channel("N", 0.0, 5e3, "air resistance (Eq. 4)")
+    f_grade_n: float = channel("N", -1e4, 1e4, "gradient resistance (Eq. 5)")
+    gear: float = channel("1", 0.0, 10.0, "active gear")
+    shift_phase: float = channel("1", 0.0, 4.0, "gear change phase (ShiftPhase)",
+                                 state_names(ShiftPhase))
+    hev_mode: float = channel("1", 0.0, 7.0, "HEV operating mode (HevMode, docs/architecture.md)",
+                              state_names(HevMode))
+    ice_on_reasons: float = channel("1", 0.0, 255.0, "IceOnReason bit flags")
+    k0_state: float = channel("1", 0.0, 2.0, "separating clutch K0 (ClutchState)",
+                              state_names(ClutchState))
+    k2_state: float = channel("1", 0.0, 2.0, "driving clutch carrying the torque (ClutchState)",
+                              state_names(ClutchState))
+    ice_on: float = channel("1", 0.0, 1.0, "ICE fuelled and running")
+    ice_speed_rad_s: float = channel("rad/s", -10.0, 800.0, "crank speed")
+    ice_torque_nm: float = channel("N*m", -100.0, 450.0, "ICE effective torque")
+    ice_torque_target_nm: float = channel("N*m", -100.0, 450.0,
+                                          "ICE torque requested by the ECU")
+    fuel_rate_kg_s: float = channel("kg/s", 0.0, 0.02, "fuel mass flow")
+    fuel_mass_kg: float = channel("kg", 0.0, 1e3, "fuel used since start")
+    em_speed_rad_s: float = channel("rad/s", -100.0, 1000.0, "EM rotor speed")
+    em_torque_nm: float = channel("N*m", -400.0, 400.0, "EM torque")
+    em_power_el_w: float = channel("W", -1.5e5, 1.5e5, "EM electrical power (+ motoring)")
+    battery_power_w: float = channel("W", -1.5e5, 1.5e5,
+                                     "battery terminal power (+ discharge)")
+    soc: float = channel("1", 0.0, 1.0, "state of charge (Eq. 14)")
+    k0_torque_nm: float = channel("N*m", -500.0, 500.0, "torque through K0")
+    clutch_torque_nm: float = channel("N*m", -1000.0, 1000.0, "torque into the gearbox")
+    gearbox_loss_w: float = channel("W", 0.0, 2e4, "gearbox and axle loss power")
+    clutch_loss_w: float = channel("W", 0.0, 1e5, "clutch slip power")
+    # thermal ICE only; NaN with the map / bench / FMU ICE, which have no engine temperatures
+    # in the model (the bench's measured ones are bench_coolant_temp_k etc.)
+    coolant_temp_k: float = channel("K", 230.0, 400.0,
+                                    "coolant at the head outlet (thermal ICE)")
+    oil_temp_k: float = channel("K", 230.0, 430.0, "oil sump temperature (thermal ICE)")
+    friction_torque_nm: float = channel(
+        "N*m", 0.0, 100.0, "rubbing friction + auxiliaries of the friction model (thermal ICE)")
+    catalyst_temp_k: float = channel("K", 230.0, 1400.0,
+                                     "catalyst front segment (thermal ICE, model/catalyst.py)")
+    catalyst_heating: float = channel(
+        "1", 0.0, 1.0, "engine ECU's catalyst-heating phase running (thermal ICE; 1 = on)")
+    gearbox_oil_temp_k: float = channel(
+        "K", 230.0, 420.0,
+        "gearbox oil (thermal-ICE runs, model/gearbox_oil.py; NaN: warm gearbox assumed)")
+
+    def values(self) -> tuple[float, ...]:
+        """The recorded row: every channel's value, in the order of ``CHANNELS``."""
+        return _ROW(self)
+
+
+CHANNELS: tuple[Channel, ...] = tuple(
+    Channel(f.name, f.metadata["unit"], f.metadata["lo"], f.metadata["hi"],
+            f.metadata["description"], f.metadata["value_texts"]) for f in fields(Sample))
+CHANNEL_INDEX = {c.name: i for i, c in enumerate(CHANNELS)}
+_ROW = attrgetter(*(c.name for c in CHANNELS))
