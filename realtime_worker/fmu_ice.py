@@ -39,7 +39,7 @@ import yaml  # type: ignore[import-untyped]
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
 from realtime_worker import yaml_unique
-from realtime_worker.model.ice import WARM_ENGINE_K, IceKind, MeasuredIce
+from realtime_worker.model.ice import HOT_REFERENCE_K, IceKind, MeasuredIce
 from realtime_worker.model.params import IceParams
 
 
@@ -110,8 +110,8 @@ class FmuIceInputs:
     speed_rad_s: float
     torque_demand_nm: float = 0.0
     pedal_share: float = 0.0
-    coolant_temp_k: float = WARM_ENGINE_K
-    oil_temp_k: float = WARM_ENGINE_K
+    coolant_temp_k: float = HOT_REFERENCE_K
+    oil_temp_k: float = HOT_REFERENCE_K
     ambient_k: float = 296.15
 
 
@@ -272,8 +272,8 @@ class FmuEngine(MeasuredIce):
             torque_demand_nm=tgt,
             pedal_share=self.pedal_for_torque(w_rad_s, tgt) if self._pedal and enable
             else 0.0,
-            coolant_temp_k=cool if cool == cool else WARM_ENGINE_K,
-            oil_temp_k=oil if oil == oil else WARM_ENGINE_K,
+            coolant_temp_k=cool if cool == cool else HOT_REFERENCE_K,
+            oil_temp_k=oil if oil == oil else HOT_REFERENCE_K,
         )
         t0 = time.perf_counter_ns()
         out = self.fmu.step(self.steps * dt_s, dt_s, inp)

@@ -47,9 +47,9 @@ class IceKind(Enum):
     FMU = "fmu"  # an FMI co-simulation (realtime_worker/fmu_ice.py)
 
 
-# Warm-engine oil and coolant temperature an FMU gets while the model knows none (the map
-# ICE's maps are taken at 90 degC, model/ice_thermal_link.py HOT_REFERENCE_K).
-WARM_ENGINE_K = 363.15
+# The map ICE's maps are taken at 90 degC oil and coolant: the thermal ICE's friction
+# reference, and the temperature an FMU gets while the model knows none.
+HOT_REFERENCE_K = 363.15
 # Idle-speed PI controller: active below idle + this margin, integral clamped to this range
 IDLE_PI_WINDOW_RAD_S = 20.0
 IDLE_INTEGRAL_MAX_NM = 60.0
@@ -103,6 +103,8 @@ class Ice(Protocol):
 
 
 class IceRow(Protocol):
+    """The ICE's channels of the sample (``channels.Sample`` has them)."""
+
     coolant_temp_k: float
     oil_temp_k: float
     friction_torque_nm: float

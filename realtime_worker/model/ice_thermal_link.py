@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from realtime_worker.model.catalyst import Catalyst, CatalystParams
 from realtime_worker.model.energy import Energy
 from realtime_worker.model.friction import FrictionModel
-from realtime_worker.model.ice import IceKind, IceRow, MapIce
+from realtime_worker.model.ice import HOT_REFERENCE_K, IceKind, IceRow, MapIce
 from realtime_worker.model.ice_thermal import EnergyAccount, ThermalEngine, ThermalState
 from realtime_worker.model.maps import Table2D
 from realtime_worker.model.params import IceParams
@@ -49,8 +49,6 @@ from realtime_worker.model.thermal_params import (
     OilVogel,
     ThermalParams,
 )
-
-HOT_REFERENCE_K = 363.15  # the map ICE's maps are taken at 90 degC oil and coolant
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,8 +10,8 @@ import pytest
 from realtime_worker.ice_setup import ice_choice, thermal_setup
 from realtime_worker.model.channels import Sample
 from realtime_worker.model.energy import Energy
-from realtime_worker.model.ice import Ice, IceKind, IceState, MapIce, MeasuredIce
-from realtime_worker.model.ice_thermal_link import HOT_REFERENCE_K, ThermalIce
+from realtime_worker.model.ice import HOT_REFERENCE_K, Ice, IceKind, IceState, MapIce, MeasuredIce
+from realtime_worker.model.ice_thermal_link import ThermalIce
 from realtime_worker.model.params import VehicleParams
 
 DT = 0.001
