@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from realtime_worker import contract as c
+from realtime_worker.io.fmu_ice import FmuEngine
 from realtime_worker.io.map_files import MapFileError
 from realtime_worker.io.vehicle_files import VehicleConfigError, read_vehicle, vehicle_path
 from realtime_worker.model.cycles import Cycle, CycleError
@@ -38,7 +39,7 @@ from realtime_worker.runtime.run_tables import (
 )
 from realtime_worker.runtime.supervisor import RunState
 from realtime_worker.runtime.transport import PendingCommand
-from realtime_worker.setup.build import FmuLink, build_simulation, check_fmu_realtime, ice_choice
+from realtime_worker.setup.build import build_simulation, check_fmu_realtime, ice_choice
 from realtime_worker.setup.run_inputs import cached_vehicle, resolve_cycle
 
 
@@ -95,7 +96,7 @@ class RunCtx:
     # Recorder back-pressure (offline/accelerated only): the step waits for the writer above
     # half the queue instead of overflowing; off for the rest of the run once a wait failed.
     backpressure: bool = False
-    fmu_link: FmuLink | None = None  # ice_model fmu: step it before every sim.step()
+    fmu_link: FmuEngine | None = None  # ice_model fmu: the FMU ICE (step cost, close)
     # The live edits in force during the run, in model time: {t_s, name, old, new}; an edit
     # the ICE-ECU refused over CAN is undone by an entry back to the old value.
     param_changes: list[dict[str, Any]] = field(default_factory=list)
@@ -171,8 +172,8 @@ def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamS
     dt = cfg.loop.dt_s
     try:
         # ice_model fmu: the FMU and its mapping are validated here (FmuMappingError is a
-        # ValueError naming every problem), before anything is written; the worker's step
-        # calls fmu_link.before_step() before every sim.step(), as the offline runner does
+        # ValueError naming every problem), before anything is written; the simulation
+        # steps the FMU ICE like any other ICE
         sim, fmu_link = build_simulation(vp, cycle, dt, choice, bench=bench_source)
     except (VehicleConfigError, MapFileError) as exc:
         raise ValueError(str(exc)) from None
@@ -192,7 +193,7 @@ def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamS
 
 
 def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: str,
-                  cycle: Cycle, dt: float, sim: Simulation, fmu_link: FmuLink | None,
+                  cycle: Cycle, dt: float, sim: Simulation, fmu_link: FmuEngine | None,
                   store: ParamStore, overrides: dict[str, Any], bench_source: bool) -> RunCtx:
     defs = param_defs(sim)
     new_store = ParamStore(defs)
@@ -212,7 +213,7 @@ def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: st
     factor = args.speed_factor if mode is c.Pace.ACCELERATED else 1.0
     meta = {"run_id": run_id, "bench": cfg.bench, "cycle": args.cycle, "cycle_name": cycle.name,
             "cycle_duration_s": cycle.duration_s, "vehicle": args.vehicle,
-            "ice_source": args.ice_source.value, "ice_model": sim.ice_source.value,
+            "ice_source": args.ice_source.value, "ice_model": sim.ice_kind.value,
             "pace": args.pace.value, "speed_factor": factor,
             "dt_s": dt, "started_wall_s": time.time(),
             "params": params, "params_edited": edited_params(defs, params),
