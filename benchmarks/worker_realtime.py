@@ -145,7 +145,7 @@ def main() -> int:
     w = Worker(cfg)
     n_max = int(duration * 1000) + 200_000
     costs = array("q", bytes(8 * n_max))
-    step = w._step
+    step = w.step
     ns = time.perf_counter_ns
 
     def timed(k: int, t_s: float, period_s: float) -> None:
@@ -154,7 +154,7 @@ def main() -> int:
         if k < n_max:
             costs[k] = ns() - t0
 
-    w._step = timed  # type: ignore[method-assign]
+    w.step = timed  # type: ignore[method-assign]
     vcosts = array("q", bytes(8 * n_max))
     vk = [0]
     if a.no_telemetry:
@@ -180,8 +180,8 @@ def main() -> int:
         time.sleep(0.01)
     r = w.run
     if a.no_recorder:
-        r.recorder.push = lambda row: True  # type: ignore[method-assign]
-    tid = w._threads[0].native_id
+        r.res.recorder.push = lambda row: True  # type: ignore[method-assign]
+    tid = w.control_thread_id()
     assert tid is not None
     ru0, wall0, thr0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic(), \
         _thread_cpu_s(tid)
@@ -192,21 +192,22 @@ def main() -> int:
         time.sleep(0.5)
     ru1, wall1 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
     steal_ms = _steal_ms() - steal0
-    while w._finalising or w._shown.value not in ("finished", "aborted", "fault"):
+    while w.state.value not in ("finished", "aborted", "fault"):
         time.sleep(0.05)
     w.request_shutdown("benchmark done")
     w.join(30.0)
-    assert r.loop is not None
-    snap = r.loop.stats.snapshot()
+    loop, trace = r.res.loop, r.res.trace
+    assert loop is not None
+    snap = loop.stats.snapshot()
     n = snap.cycles
     cost_us = np.frombuffer(costs, dtype=np.int64)[:n] / 1e3
     v_us = np.frombuffer(vcosts, dtype=np.int64)[:vk[0]] / 1e3
-    late_us = np.frombuffer(r.trace, dtype=np.int64)[:min(n, len(r.trace))] / 1e3
+    late_us = np.frombuffer(trace, dtype=np.int64)[:min(n, len(trace))] / 1e3
     wall = wall1 - wall0
     if a.dump is not None:
         a.dump.mkdir(parents=True, exist_ok=True)
         np.save(a.dump / "step_ns.npy", np.frombuffer(costs, dtype=np.int64)[:n])
-        np.save(a.dump / "late_ns.npy", np.frombuffer(r.trace, dtype=np.int64)[:n])
+        np.save(a.dump / "late_ns.npy", np.frombuffer(trace, dtype=np.int64)[:n])
     cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
     run_json = json.loads((tmp / "runs" / "bench" / "run.json").read_text())
     out = {

@@ -251,6 +251,12 @@ class Recorder:
         return self._overflowed
 
     @property
+    def thread_id(self) -> int | None:
+        """Native id of the writer thread while it runs (for its scheduling policy)."""
+        t = self._thread
+        return t.native_id if t is not None and t.is_alive() else None
+
+    @property
     def ok(self) -> bool:
         """False once a row was refused or the writer failed: the run must abort."""
         return not self._overflowed and self.fault is None

@@ -16,8 +16,6 @@ import json
 import re
 import secrets
 import time
-from array import array
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +31,7 @@ from realtime_worker.config import (
 from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import FmuLink, build_simulation, check_fmu_realtime, ice_choice
 from realtime_worker.limits import LimitMonitor
-from realtime_worker.loop import Loop, LoopStatsSnapshot, Mode
+from realtime_worker.loop import LoopStatsSnapshot, Mode
 from realtime_worker.mapfiles import MapFileError
 from realtime_worker.model.cycles import Cycle, CycleError
 from realtime_worker.model.params import VehicleParams
@@ -41,6 +39,13 @@ from realtime_worker.model.results import RunSummary, completion_pct
 from realtime_worker.model.simulation import Simulation
 from realtime_worker.params import Ack, ParamStore
 from realtime_worker.recorder import FinaliseReport, Recorder, run_dir_for, write_run_json
+from realtime_worker.run_context import (
+    RunCtx,
+    RunInfo,
+    RunParams,
+    RunProgress,
+    RunResources,
+)
 from realtime_worker.run_parts import (
     ALL_CHANNELS,
     apply_to_model,
@@ -49,118 +54,36 @@ from realtime_worker.run_parts import (
     results,
 )
 from realtime_worker.supervisor import RunState
-from realtime_worker.transport import PendingCommand
 
 _SLICE_RE = re.compile(r"^(?P<name>.+)@(?P<a>\d+(\.\d+)?):(?P<b>\d+(\.\d+)?)$")
 _MODES = {c.Pace.REALTIME: Mode.REALTIME, c.Pace.ACCELERATED: Mode.ACCELERATED,
           c.Pace.OFFLINE: Mode.OFFLINE}
 
 
-@dataclass(slots=True)
-class SetWait:
-    """A set_params request waiting for ICE-ECU acknowledges over CAN."""
-
-    cmd: PendingCommand
-    accepted: dict[str, Any] = field(default_factory=dict)
-    refused: dict[str, str] = field(default_factory=dict)
-    waiting: dict[int, str] = field(default_factory=dict)  # request seq -> parameter
-    changes: dict[str, dict[str, Any]] = field(default_factory=dict)  # name -> ParamChange.data()
-
-
-@dataclass(slots=True, eq=False)
-class RunCtx:
-    """Everything one run owns; mutated only by the control thread."""
-
-    run_id: str
-    run_dir: Path
-    cycle_arg: str
-    args: c.StartArgs
-    sim: Simulation
-    acc: RunSummary
-    recorder: Recorder
-    store: ParamStore
-    defs: list[Any]
-    limits: LimitMonitor
-    mode: Mode
-    factor: float
-    bench_source: bool
-    max_dyno: float
-    meta: dict[str, Any]
-    trace: array[int] = field(default_factory=lambda: array("q"))
-    loop: Loop | None = None
-    tb0: float = 0.0
-    wall0: float = 0.0
-    link_up: bool = False
-    last_dyno: float = 0.0
-    last_enable: bool = False
-    dyno_override: float | None = None
-    model_error: str = ""
-    overflow_sent: bool = False
-    shutdown_sent: bool = False
-    bench_fuel_kg: float = 0.0
-    end_state: RunState | None = None
-    end_reason: str = ""
-    last_state: RunState = RunState.RUNNING
-    paused_at: float | None = None  # loop clock (s) when the current pause began
-    last_mode: float = 0.0
-    bench_alarms: int = 0
-    ecu_seq: dict[int, str] = field(default_factory=dict)
-    set_waits: list[SetWait] = field(default_factory=list)
-    # Recorder back-pressure (offline/accelerated only): the step waits for the writer above
-    # half the queue instead of overflowing; off for the rest of the run once a wait failed.
-    backpressure: bool = False
-    fmu_link: FmuLink | None = None  # ice_model fmu: step it before every sim.step()
-    # The live edits in force during the run, in model time: {t_s, name, old, new}; an edit
-    # the ICE-ECU refused over CAN is undone by an entry back to the old value.
-    param_changes: list[dict[str, Any]] = field(default_factory=list)
-
-    def note_param_event(self, t_s: float, data: dict[str, Any]) -> None:
-        """A param event of this run (``ParamChange.data()``, or an ICE-ECU answer with
-        ``via``): keeps the edits that changed a value in force."""
-        name, old, new = data.get("name"), data.get("old"), data.get("new")
-        if old is None:  # an unknown name, or the calibration written at run start
-            return
-        if "via" not in data:
-            if data.get("accepted"):
-                self.param_changes.append({"t_s": t_s, "name": name, "old": old, "new": new})
-        elif not data.get("accepted"):
-            self.param_changes.append({"t_s": t_s, "name": name, "old": new, "new": old,
-                                       "reason": data.get("reason", "")})
-
-    def loop_clock_s(self) -> float:
-        assert self.loop is not None
-        return self.loop.clock.now_ns() * 1e-9
-
-    def finish(self, snap: LoopStatsSnapshot, wall_s: float, params: dict[str, Any],
+def finish_run(r: RunCtx, snap: LoopStatsSnapshot, wall_s: float, params: dict[str, Any],
                state: RunState) -> FinaliseReport:
-        """Journal -> MDF4, then run.json with the results (after the loop ended)."""
-        fmu_cost: dict[str, Any] | None = None
-        if self.fmu_link is not None:  # first: the FMU's files go even if finalising fails
-            link, self.fmu_link = self.fmu_link, None
-            fmu_cost = dict(link.cost())
-            try:
-                link.close()
-            except Exception as exc:  # noqa: BLE001 - a failing FMU teardown loses no data
-                fmu_cost["close_error"] = f"{type(exc).__name__}: {exc}"
-        self.recorder.close()
-        report = self.recorder.finalise()
-        summary = self.acc.finish(self.sim, wall_s)
-        extra = {
-            "ice_source": self.args.ice_source.value, "pace": self.args.pace.value,
-            "speed_factor": self.factor, "state": state.value, "reason": self.end_reason,
-            "recording": recording_info(report),
-            "recorder": {"overflowed": self.recorder.overflowed, "fault": self.recorder.fault,
-                         "max_queue": self.recorder.stats.max_queue,
-                         "backpressure_waits": self.recorder.stats.waits,
-                         "backpressure_wait_s": self.recorder.stats.wait_s},
-            "fmu_step": fmu_cost,  # FMU round trip per step (ice_model fmu), else None
-            "param_changes": self.param_changes,
-        }
-        data = dict(self.meta, state=state.value, reason=self.end_reason, parameters=params,
-                    ended_wall_s=time.time(),
-                    results=results(summary, snap, self.bench_fuel_kg, extra))
-        write_run_json(self.run_dir, data)
-        return report
+    """Journal -> MDF4, then run.json with the results (after the loop ended)."""
+    fmu_cost = r.res.close_fmu()
+    rec = r.res.recorder
+    rec.close()
+    report = rec.finalise()
+    summary = r.acc.finish(r.sim, wall_s)
+    info, end_reason = r.info, r.progress.end_reason
+    extra = {
+        "ice_source": info.args.ice_source.value, "pace": info.args.pace.value,
+        "speed_factor": info.factor, "state": state.value, "reason": end_reason,
+        "recording": recording_info(report),
+        "recorder": {"overflowed": rec.overflowed, "fault": rec.fault,
+                     "max_queue": rec.stats.max_queue, "backpressure_waits": rec.stats.waits,
+                     "backpressure_wait_s": rec.stats.wait_s},
+        "fmu_step": fmu_cost,  # FMU round trip per step (ice_model fmu), else None
+        "param_changes": r.params.changes,
+    }
+    data = dict(info.meta, state=state.value, reason=end_reason, parameters=params,
+                ended_wall_s=time.time(),
+                results=results(summary, snap, r.mem.bench_fuel_kg, extra))
+    write_run_json(info.run_dir, data)
+    return report
 
 
 def resolve_cycle(arg: str) -> Cycle:
@@ -280,10 +203,12 @@ def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: st
                         block_rows=rc.block_rows, fsync_interval_s=rc.fsync_interval_s)
     recorder.start()
     write_run_json(run_dir, dict(meta, state="running", parameters=params))
-    return RunCtx(run_id=run_id, run_dir=run_dir, cycle_arg=args.cycle, args=args, sim=sim,
-                  acc=RunSummary(cycle, dt), recorder=recorder, store=new_store, defs=defs,
-                  limits=limits, mode=mode, factor=factor, bench_source=bench_source,
-                  max_dyno=cfg.link.max_dyno_speed_rad_s, meta=meta, fmu_link=fmu_link)
+    info = RunInfo(run_id=run_id, run_dir=run_dir, args=args, meta=meta, mode=mode,
+                   factor=factor, bench_source=bench_source,
+                   max_dyno_rad_s=cfg.link.max_dyno_speed_rad_s)
+    return RunCtx(info=info, sim=sim, acc=RunSummary(cycle, dt), limits=limits,
+                  params=RunParams(new_store, defs), res=RunResources(recorder, fmu_link),
+                  progress=RunProgress(cycle.duration_s))
 
 
 def _battery_channel(name: str) -> bool:

@@ -227,6 +227,12 @@ class WorkerTransport:
             self._schema, self._schema_bytes = schema, encoded
 
     @property
+    def thread_id(self) -> int | None:
+        """Native id of the publisher thread while it runs (for its scheduling policy)."""
+        t = self._thread
+        return t.native_id if t is not None and t.is_alive() else None
+
+    @property
     def stats(self) -> TransportStats:
         n = self._n
         return TransportStats(n["tel_sent"], n["tel_dropped"], n["st_sent"], n["st_lost"],

@@ -8,9 +8,13 @@ Boundary: wires the tested parts together; owns no physics and no protocol. Thre
   the loop); zenoh's threads only hand requests to ``CommandMailbox``.
 - recorder writer and zenoh publisher threads (their modules).
 
-Per step (``_step``): bench.read -> watchdog alarms -> model step (ICE measured on the bench
-or simulated) -> bench.write (dyno speed = crank speed, pedal) -> virtual bench service ->
-limit check -> recorder/telemetry -> supervisor tick. Nothing in it prints, logs or blocks.
+Per step (``step``, ros2_control's read -> update -> write): ``_read`` (bench frames,
+watchdog alarms, ICE-ECU acks) -> ``_update`` (model step with the ICE measured on the bench,
+an FMU or simulated; dyno speed = crank speed, pedal; limit checks) -> ``_write`` (bench
+frames, virtual bench service, recorder, telemetry) -> ``_supervise`` (supervisor tick, pause
+limit, end of the loop). Nothing in it prints, logs or blocks. What a run is made of lives in
+``run_context`` (info, resources, params, step memory, progress); the commands are a registry
+(``worker_commands``).
 
 Pause: the model is frozen (no rows recorded, model time stands), the dyno holds the last
 crank speed with pedal 0 and the ICE enable as it was, the bench link and its watchdog keep
@@ -27,7 +31,6 @@ published, so whoever sees ``finished``/``aborted`` finds them.
 from __future__ import annotations
 
 import logging
-import math
 import os
 import threading
 import time
@@ -38,7 +41,7 @@ from typing import Any
 
 from realtime_worker import contract as c
 from realtime_worker.bench.can_bench import CanBench
-from realtime_worker.bench.interface import BenchCommand, InterfaceState
+from realtime_worker.bench.interface import BenchCommand, InterfaceState, Measurement
 from realtime_worker.bench.virtual_bench import VirtualBench
 from realtime_worker.bench.virtual_plant import EngineCurves
 from realtime_worker.bench.watchdog import AlarmSeverity
@@ -48,6 +51,7 @@ from realtime_worker.loop import (
     LATENESS_EDGES_NS,
     Loop,
     LoopConfig,
+    LoopStatsSnapshot,
     Mode,
     RealtimeConfig,
     setup_realtime,
@@ -56,14 +60,15 @@ from realtime_worker.loop import (
 from realtime_worker.mapfiles import load_map_set
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.hev_ecu import HevMode
-from realtime_worker.model.results import completion_pct
 from realtime_worker.model.simulation import CHANNEL_INDEX, Simulation, state_names
 from realtime_worker.params import ParamStore
 from realtime_worker.recorder import recover_all
+from realtime_worker.run_context import RunCtx
 from realtime_worker.run_parts import ALL_CHANNELS, param_defs, schema_channels, schema_params
-from realtime_worker.run_setup import RunCtx, mark_recovered, preload_vehicles
+from realtime_worker.run_setup import finish_run, mark_recovered, preload_vehicles
 from realtime_worker.supervisor import Command, RunState, Supervisor
 from realtime_worker.transport import CommandMailbox, WorkerTransport
+from realtime_worker.worker_commands import TERMINAL_STATES as _TERMINAL
 from realtime_worker.worker_commands import WorkerCommands
 
 log = logging.getLogger(__name__)
@@ -71,12 +76,11 @@ S = RunState
 _I_T, _I_V, _I_VT = CHANNEL_INDEX["time_s"], CHANNEL_INDEX["speed_mps"], \
     CHANNEL_INDEX["speed_target_mps"]
 _I_MODE, _I_GEAR = CHANNEL_INDEX["hev_mode"], CHANNEL_INDEX["gear"]
-_TERMINAL = frozenset({S.FINISHED, S.ABORTED, S.FAULT})
 _EVENT_KINDS = {"state": c.EventKind.TRANSITION, "alarm": c.EventKind.ALARM,
                 "param": c.EventKind.PARAM}
+_ACTIVE = (S.RUNNING, S.PAUSED, S.STOPPING, S.ABORTING)
 _IDLE_RT = RealtimeConfig(cpu_affinity=None, sched_fifo=False, lock_memory=False,
                           gc_freeze=False, gc_disable=False, switch_interval_s=0.0)
-_NAN = math.nan
 _MODE_NAMES = dict(state_names(HevMode))
 
 
@@ -112,6 +116,7 @@ class Worker(WorkerCommands):
         self._dirty = threading.Event()
         self._threads: list[threading.Thread] = []
         self.recovered: dict[Path, Any] = {}
+        self._register_commands()
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -146,6 +151,20 @@ class Worker(WorkerCommands):
     def alive(self) -> bool:
         return bool(self._threads) and self._threads[0].is_alive()
 
+    @property
+    def state(self) -> RunState:
+        """The published run state: a run's terminal state only once its files exist."""
+        return self._shown
+
+    @property
+    def bench_time_s(self) -> float:
+        """Bench link time: runs on while idle and paused (the model's does not)."""
+        return self._t_bench
+
+    def control_thread_id(self) -> int | None:
+        """Native id of the control thread (the one running the loop), once started."""
+        return self._threads[0].native_id if self._threads else None
+
     def join(self, timeout_s: float = 30.0) -> bool:
         ok = True
         if self._threads:
@@ -153,7 +172,7 @@ class Worker(WorkerCommands):
             ok = not self._threads[0].is_alive()
             self._dirty.set()
             self._threads[1].join(2.0)
-            self.transport.offer_status(self._status())
+            self.transport.offer_status(self.status())
             self.transport.wait_idle(2.0)
         self.transport.close()
         self.bench.shutdown()
@@ -180,7 +199,7 @@ class Worker(WorkerCommands):
         self._apply_faults()
         pc = self.mailbox.poll()
         if pc is not None:
-            self._handle(pc, tb)
+            self._dispatch(pc, tb)
         self.bench.read(tb)
         self.bench.pop_alarms()  # link not active: the watchdog matters from activation on
         self.bench.pop_acks()
@@ -191,35 +210,36 @@ class Worker(WorkerCommands):
             self._idle_loop.request_stop()
 
     def _execute(self, r: RunCtx) -> None:
-        paced = r.mode is not Mode.OFFLINE
+        info, res, prog = r.info, r.res, r.progress
+        paced = info.mode is not Mode.OFFLINE
         rt = self.cfg.loop.realtime.to_runtime()
         if not paced:  # an unpaced loop under SCHED_FIFO would starve its core
             rt = RealtimeConfig(cpu_affinity=rt.cpu_affinity, sched_fifo=False,
                                 lock_memory=False, gc_freeze=rt.gc_freeze,
                                 gc_disable=rt.gc_disable, switch_interval_s=0.0)
         n_trace = int(r.sim.cycle.duration_s / self.dt_s) + 120_000 if paced else 0
-        r.trace = array("q", bytes(8 * n_trace))
-        r.loop = Loop(self._step, LoopConfig(self.dt_s, r.mode, r.factor,
-                                             self.cfg.loop.spin_us * 1000, rt),
-                      between_steps=self._between, lateness_trace=r.trace)
-        r.tb0 = self._t_bench + self.dt_s
+        res.trace = array("q", bytes(8 * n_trace))
+        res.loop = Loop(self.step, LoopConfig(self.dt_s, info.mode, info.factor,
+                                              self.cfg.loop.spin_us * 1000, rt),
+                        between_steps=self._between, lateness_trace=res.trace)
+        prog.tb0 = self._t_bench + self.dt_s
         # Off real time nobody waits for the model: the loop may wait for the journal writer
         # (a starved writer thread at 10x on a busy machine) instead of aborting the run.
-        r.backpressure = r.mode is not Mode.REALTIME
+        r.mem.backpressure = info.mode is not Mode.REALTIME
         self.run = r
         session = setup_realtime(rt)
         for w in session.warnings:
             self._info(f"real-time set-up degraded: {w}", c.Severity.WARNING)
         fifo_helpers = rt.sched_fifo and self.cfg.loop.helpers_fifo
         helpers = self._helpers_fifo(r, rt) if fifo_helpers else []
-        r.wall0 = time.monotonic()
+        prog.wall0 = time.monotonic()
         try:
-            snap = r.loop.run()
+            snap = res.loop.run()
         except Exception as exc:  # noqa: BLE001 - a bug must still end in a safe state
             log.exception("run loop failed")
-            snap = r.loop.stats.snapshot()
-            r.end_state, r.end_reason = S.FAULT, f"loop failed: {exc!r}"
-            self.sup.command(Command.FAULT, r.sim.t_s, r.end_reason)
+            snap = res.loop.stats.snapshot()
+            prog.end_state, prog.end_reason = S.FAULT, f"loop failed: {exc!r}"
+            self.sup.command(Command.FAULT, r.sim.t_s, prog.end_reason)
             if self.bench.state is InterfaceState.ACTIVE:
                 self.bench.deactivate(success=False)
         finally:
@@ -229,14 +249,17 @@ class Worker(WorkerCommands):
         self._finalising = True
         self.run = None
         self.last_run = r
-        loop_wall_s = time.monotonic() - r.wall0
+        self._end_run(r, snap, time.monotonic() - prog.wall0)
+
+    def _end_run(self, r: RunCtx, snap: LoopStatsSnapshot, loop_wall_s: float) -> None:
+        """After the loop: files (MDF4, run.json), waiting edits answered, the idle store."""
         try:
-            report = r.finish(snap, loop_wall_s, self.store.values(), self.sup.state)
+            report = finish_run(r, snap, loop_wall_s, self.store.values(), self.sup.state)
             if report.journal_kept:
                 self._info(f"run {r.run_id}: journal kept next to the recording: "
                            f"{report.journal_kept}", c.Severity.WARNING)
         finally:
-            for sw in r.set_waits:
+            for sw in r.params.set_waits:
                 sw.cmd.complete(c.reply_ok({"accepted": sw.accepted, "refused": {
                     **sw.refused, **{n: "run ended before the ICE-ECU answered"
                                      for n in sw.waiting.values()}}}))
@@ -244,19 +267,10 @@ class Worker(WorkerCommands):
             self.store = ParamStore(self.defs)  # idle store: this vehicle's defaults ...
             self._carry_overrides()  # ... plus the operator's edits
             self._sync_state()
-            self._info(f"run {r.run_id} {self.sup.state.value}: {r.end_reason}")
-            self._report_pace(r, loop_wall_s)
-
-    def _report_pace(self, r: RunCtx, wall_s: float) -> None:
-        """Accelerated pace the machine could not reach: said once, as a warning (the model
-        time stays exact; only the wall clock ran slower than asked)."""
-        if r.mode is not Mode.ACCELERATED or wall_s <= 0.0:
-            return
-        reached = r.sim.t_s / wall_s
-        if reached < 0.9 * r.factor:
-            self._info(f"run {r.run_id}: accelerated pace {r.factor:g}x requested, "
-                       f"{reached:.1f}x reached (the step costs more than 1/{r.factor:g} "
-                       f"of a period on this machine)", c.Severity.WARNING)
+            self._info(f"run {r.run_id} {self.sup.state.value}: {r.progress.end_reason}")
+            short = r.progress.pace_shortfall(r.info, r.sim.t_s, loop_wall_s)
+            if short:  # said once, as a warning
+                self._info(f"run {r.run_id}: {short}", c.Severity.WARNING)
 
     def _helpers_fifo(self, r: RunCtx, rt: RealtimeConfig) -> list[int]:
         """The GIL makes every Python thread of this process part of the loop: a helper
@@ -265,8 +279,8 @@ class Worker(WorkerCommands):
         measured: 30-70 ms stalls on a loaded machine). Helpers get SCHED_FIFO one level
         below the loop for the run; they block on I/O and events, never spin."""
         tids = []
-        for t in (r.recorder._thread, self.transport._thread, self._threads[1]):
-            tid = t.native_id if t is not None else None
+        for tid in (r.res.recorder.thread_id, self.transport.thread_id,
+                    self._threads[1].native_id):
             if tid is None:
                 continue
             try:
@@ -282,120 +296,152 @@ class Worker(WorkerCommands):
         r = self.run
         assert r is not None
         self._apply_faults()
-        if self._shutdown and not r.shutdown_sent and self.sup.state not in _TERMINAL:
-            r.shutdown_sent = True
+        if self._shutdown and not r.mem.shutdown_sent and self.sup.state not in _TERMINAL:
+            r.mem.shutdown_sent = True
             self.sup.command(Command.ABORT, r.sim.t_s, f"worker shutdown: {self._shutdown}")
         pc = self.mailbox.poll()
         if pc is not None:
-            self._handle(pc, r.sim.t_s)
+            self._dispatch(pc, r.sim.t_s)
 
-    def _step(self, k: int, t_s: float, period_s: float) -> None:
+    def step(self, k: int, t_s: float, period_s: float) -> None:
+        """The run loop's step (ros2_control's read -> update -> write), then the supervisor's
+        tick, whose safe-stop actions take effect in the next step's write. A step that
+        raises faults the run; the supervisor still ticks."""
         r = self.run
         assert r is not None
-        tb = r.tb0 + t_s
+        tb = r.progress.tb0 + t_s
         self._t_bench = tb
-        sup, bench, sim = self.sup, self.bench, r.sim
         try:
-            m = bench.read(tb)
-            alarms = bench.pop_alarms()
-            if alarms:
-                for a in alarms:
-                    sev = "shutdown" if a.severity is AlarmSeverity.SHUTDOWN else "warning"
-                    self._on_sup_event((sim.t_s, "alarm", f"bench {sev}: {a.code.value} "
-                                        f"{a.frame} {a.signal or ''} {a.detail}"))
-                    if a.severity is AlarmSeverity.SHUTDOWN:
-                        sup.alarm_shutdown(sim.t_s, f"bench watchdog: {a.code.value} {a.frame}")
-                self._dirty.set()
-            acks = bench.pop_acks()
-            if acks:
-                self._on_ecu_acks(r, acks)
-            state = sup.state
-            stepping = not sim.finished and not r.model_error and (
-                state is S.RUNNING or (sup.stopping and state is not S.PAUSED))
-            if m.valid:
-                r.link_up = True
-            r.bench_alarms = m.alarm_count
-            if stepping:
-                if r.bench_source:
-                    if m.valid:
-                        sim.set_measured_ice(m.torque_nm, m.fuel_flow_kg_s)
-                        # the engine's own temperatures for the HEV-ECU (warm-up rule)
-                        sim.set_measured_temperatures(m.coolant_temp_k, m.oil_temp_k)
-                    else:  # the watchdog stops the run; until then no torque from noise
-                        sim.set_measured_ice(0.0, 0.0)
-                if r.fmu_link is not None:  # ice_model fmu: torque and fuel from the FMU
-                    r.fmu_link.before_step()
-                sim.step()
-            s = sim.sample
-            speed = sim.crank_speed_setpoint_rad_s
-            if sup.stopping or state not in (S.RUNNING, S.PAUSED):
-                speed = r.dyno_override if r.dyno_override is not None else r.last_dyno
-                pedal, enable = 0.0, False
-            elif state is S.PAUSED:
-                speed, pedal, enable = r.last_dyno, 0.0, r.last_enable
-            else:
-                pedal, enable = sim.ice_pedal_setpoint, sim.ice_enable
-            if sim.safe_stop:
-                pedal, enable = 0.0, False
-            speed = min(max(speed, 0.0), r.max_dyno)
-            pedal = min(max(pedal, 0.0), 1.0) if pedal == pedal else 0.0
-            r.last_dyno, r.last_enable = speed, enable
-            if bench.state is InterfaceState.ACTIVE:
-                bench.write(tb, BenchCommand(speed, pedal, enable))
-            if self.virtual is not None:
-                self.virtual.service(tb, self.dt_s)
-            late = r.trace[k] * 1e-3 if k < len(r.trace) else _NAN
-            row = s + (m.torque_nm, m.speed_rad_s, m.dyno_torque_nm, m.coolant_temp_k,
-                       m.oil_temp_k, m.fuel_flow_kg_s, m.exhaust_temp_k, m.nox_ppm, m.lambda_,
-                       m.manifold_pressure_pa, 1.0 if m.valid else 0.0, float(m.alarm_count),
-                       speed, pedal, 1.0 if enable else 0.0,
-                       0.0 if sim.safe_stop else s[_I_VT] - s[_I_V], tb, late)
-            if r.link_up:
-                changes = r.limits.check(s[_I_T], row)
-                if changes:
-                    sup.on_alarms(changes)
-                    self._dirty.set()
-            if stepping:
-                r.acc.add(s)
-                if s[_I_MODE] != r.last_mode:  # mode changes: MDF4 events (recording only)
-                    r.recorder.push_event(s[_I_T], "mode", f"{_MODE_NAMES[int(r.last_mode)]}"
-                                          f" -> {_MODE_NAMES[int(s[_I_MODE])]}")
-                    r.last_mode = s[_I_MODE]
-                if m.valid:
-                    r.bench_fuel_kg += m.fuel_flow_kg_s * self.dt_s
-                rec = r.recorder
-                if r.backpressure and rec.queued * 2 >= rec.queue_rows and not rec.wait_room(
-                        rec.queue_rows // 4, self.cfg.recorder.backpressure_timeout_s):
-                    r.backpressure = False  # writer stuck: the overflow below ends the run
-                if not rec.push(row) and not r.overflow_sent:
-                    r.overflow_sent = True
-                    sup.command(Command.ABORT, s[_I_T], "recorder overflow: the journal "
-                                "writer fell behind; no sample is dropped, the run ends")
-                self.transport.offer_telemetry(s[_I_T], row)
-                if sim.finished and sup.state is S.RUNNING:
-                    sup.command(Command.STOP, s[_I_T], "end of cycle")
+            m = self._read(r, tb)
+            row = self._update(r, k, tb, m)
+            self._write(r, tb, row)
         except Exception as exc:  # noqa: BLE001 - a failing step faults the run, safely
-            if not r.model_error:
-                r.model_error = f"step failed: {type(exc).__name__}: {exc}"
-                sup.command(Command.FAULT, sim.t_s, r.model_error)
-        sup.tick(sim.t_s, self.dt_s)
+            if not r.mem.model_error:
+                r.mem.model_error = f"step failed: {type(exc).__name__}: {exc}"
+                self.sup.command(Command.FAULT, r.sim.t_s, r.mem.model_error)
+        self._supervise(r)
+
+    def _read(self, r: RunCtx, tb: float) -> Measurement:
+        """Bench frames in; watchdog alarms to the supervisor, ICE-ECU acks to their edits."""
+        m = self.bench.read(tb)
+        alarms = self.bench.pop_alarms()
+        if alarms:
+            t = r.sim.t_s
+            for a in alarms:
+                sev = "shutdown" if a.severity is AlarmSeverity.SHUTDOWN else "warning"
+                self._on_sup_event((t, "alarm", f"bench {sev}: {a.code.value} "
+                                    f"{a.frame} {a.signal or ''} {a.detail}"))
+                if a.severity is AlarmSeverity.SHUTDOWN:
+                    self.sup.alarm_shutdown(t, f"bench watchdog: {a.code.value} {a.frame}")
+            self._dirty.set()
+        acks = self.bench.pop_acks()
+        if acks:
+            self._on_ecu_acks(r, acks)
+        mem = r.mem
+        if m.valid:
+            mem.link_up = True
+        mem.bench_alarms = m.alarm_count
+        return m
+
+    def _update(self, r: RunCtx, k: int, tb: float, m: Measurement) -> tuple[float, ...]:
+        """Model step (the ICE measured on the bench, an FMU or simulated), the commands for
+        the bench, limit checks; returns the step's recorded row."""
+        sup, sim, mem = self.sup, r.sim, r.mem
+        state = sup.state
+        stepping = not sim.finished and not mem.model_error and (
+            state is S.RUNNING or (sup.stopping and state is not S.PAUSED))
+        mem.stepping = stepping
+        if stepping:
+            if r.info.bench_source:
+                if m.valid:
+                    sim.set_measured_ice(m.torque_nm, m.fuel_flow_kg_s)
+                    # the engine's own temperatures for the HEV-ECU (warm-up rule)
+                    sim.set_measured_temperatures(m.coolant_temp_k, m.oil_temp_k)
+                else:  # the watchdog stops the run; until then no torque from noise
+                    sim.set_measured_ice(0.0, 0.0)
+            fmu = r.res.fmu_link
+            if fmu is not None:  # ice_model fmu: torque and fuel from the FMU
+                fmu.before_step()
+            sim.step()
+        s = sim.sample
+        if sup.stopping or state not in (S.RUNNING, S.PAUSED):
+            speed = mem.dyno_override if mem.dyno_override is not None else mem.dyno_rad_s
+            pedal, enable = 0.0, False
+        elif state is S.PAUSED:
+            speed, pedal, enable = mem.dyno_rad_s, 0.0, mem.ice_enable
+        else:
+            speed, pedal, enable = (sim.crank_speed_setpoint_rad_s, sim.ice_pedal_setpoint,
+                                    sim.ice_enable)
+        if sim.safe_stop:
+            pedal, enable = 0.0, False
+        speed = min(max(speed, 0.0), r.info.max_dyno_rad_s)
+        pedal = min(max(pedal, 0.0), 1.0) if pedal == pedal else 0.0
+        mem.dyno_rad_s, mem.pedal, mem.ice_enable = speed, pedal, enable
+        row = s + (m.torque_nm, m.speed_rad_s, m.dyno_torque_nm, m.coolant_temp_k,
+                   m.oil_temp_k, m.fuel_flow_kg_s, m.exhaust_temp_k, m.nox_ppm, m.lambda_,
+                   m.manifold_pressure_pa, 1.0 if m.valid else 0.0, float(m.alarm_count),
+                   speed, pedal, 1.0 if enable else 0.0,
+                   0.0 if sim.safe_stop else s[_I_VT] - s[_I_V], tb, r.res.lateness_us(k))
+        if mem.link_up:
+            changes = r.limits.check(s[_I_T], row)
+            if changes:
+                sup.on_alarms(changes)
+                self._dirty.set()
+        if stepping:
+            r.acc.add(s)
+            if m.valid:
+                mem.bench_fuel_kg += m.fuel_flow_kg_s * self.dt_s
+        return row
+
+    def _write(self, r: RunCtx, tb: float, row: tuple[float, ...]) -> None:
+        """Bench frames out, the virtual bench serviced; a stepped row to the recorder and
+        the telemetry (a full recorder queue ends the run), the end of the cycle stops it."""
+        mem, sup = r.mem, self.sup
+        if self.bench.state is InterfaceState.ACTIVE:
+            self.bench.write(tb, BenchCommand(mem.dyno_rad_s, mem.pedal, mem.ice_enable))
+        if self.virtual is not None:
+            self.virtual.service(tb, self.dt_s)
+        if not mem.stepping:
+            return
+        t = row[_I_T]
+        rec = r.res.recorder
+        if row[_I_MODE] != mem.hev_mode:  # mode changes: MDF4 events (recording only)
+            rec.push_event(t, "mode", f"{_MODE_NAMES[int(mem.hev_mode)]}"
+                           f" -> {_MODE_NAMES[int(row[_I_MODE])]}")
+            mem.hev_mode = row[_I_MODE]
+        if mem.backpressure and rec.queued * 2 >= rec.queue_rows and not rec.wait_room(
+                rec.queue_rows // 4, self.cfg.recorder.backpressure_timeout_s):
+            mem.backpressure = False  # writer stuck: the overflow below ends the run
+        if not rec.push(row) and not mem.overflow_sent:
+            mem.overflow_sent = True
+            sup.command(Command.ABORT, t, "recorder overflow: the journal writer fell "
+                        "behind; no sample is dropped, the run ends")
+        self.transport.offer_telemetry(t, row)
+        if r.sim.finished and sup.state is S.RUNNING:
+            sup.command(Command.STOP, t, "end of cycle")
+
+    def _supervise(self, r: RunCtx) -> None:
+        """Supervisor tick (safe-stop sequence), the pause limit, and the end of the loop
+        once the run is terminal and its safe stop done."""
+        sup, prog = self.sup, r.progress
+        sup.tick(r.sim.t_s, self.dt_s)
         st = sup.state
-        if st is not r.last_state:
-            r.last_state = st
-            r.paused_at = r.loop_clock_s() if st is S.PAUSED else None
+        if st is not prog.last_state:
+            prog.last_state = st
+            prog.paused_at = r.res.loop_clock_s() if st is S.PAUSED else None
             self._sync_state()
         # A pause lasts in wall-clock seconds of the loop's clock at every pace, counted from
         # the step that saw the state change (a pause command arrives between steps).
         limit = self.cfg.safety.max_pause_s
-        if (st is S.PAUSED and r.paused_at is not None
-                and r.loop_clock_s() - r.paused_at > limit):
-            sup.command(Command.ABORT, sim.t_s, f"paused longer than max_pause_s ({limit:g} s)")
+        if (st is S.PAUSED and prog.paused_at is not None
+                and r.res.loop_clock_s() - prog.paused_at > limit):
+            sup.command(Command.ABORT, r.sim.t_s, f"paused longer than max_pause_s ({limit:g} s)")
         if st in _TERMINAL and not sup.stopping:
-            if bench.state is InterfaceState.ACTIVE:
-                bench.deactivate(success=st is S.FINISHED)
+            if self.bench.state is InterfaceState.ACTIVE:
+                self.bench.deactivate(success=st is S.FINISHED)
             self.transport.flush_telemetry()
-            assert r.loop is not None
-            r.loop.request_stop()
+            assert r.res.loop is not None
+            r.res.loop.request_stop()
 
     def _sync_state(self) -> None:
         """The state the status shows: a run's terminal state only after its files exist."""
@@ -420,19 +466,19 @@ class Worker(WorkerCommands):
             self.run.sim.safe_stop = True
 
     def dyno_speed_rad_s(self) -> float:
-        return self.run.last_dyno if self.run is not None else 0.0
+        return self.run.mem.dyno_rad_s if self.run is not None else 0.0
 
     def set_dyno_speed_rad_s(self, speed_rad_s: float) -> None:
         if self.run is not None:
-            self.run.dyno_override = speed_rad_s
+            self.run.mem.dyno_override = speed_rad_s
 
     def flush_recorder(self) -> None:
         if self.run is not None:
-            self.run.recorder.request_flush()
+            self.run.res.recorder.request_flush()
 
     def mark_run(self, state: RunState, reason: str) -> None:
         if self.run is not None:
-            self.run.end_state, self.run.end_reason = state, reason
+            self.run.progress.end_state, self.run.progress.end_reason = state, reason
 
     # ------------------------------------------------------------------ events, status
     def _now(self) -> float:
@@ -450,7 +496,7 @@ class Worker(WorkerCommands):
         t, kind, text = ev[0], ev[1], ev[2]
         r = self.run
         if r is not None:
-            r.recorder.push_event(t, kind, text)
+            r.res.recorder.push_event(t, kind, text)
         sev = c.Severity.INFO
         if kind == "alarm":
             sev = c.Severity.CRITICAL if "shutdown" in text else c.Severity.WARNING
@@ -459,7 +505,7 @@ class Worker(WorkerCommands):
         if kind == "param" and data.get("accepted") is False:
             sev = c.Severity.WARNING
         if kind == "param" and r is not None:
-            r.note_param_event(t, data)
+            r.params.note_event(t, data)
         self.transport.offer_event(c.Event(t, time.time(), _EVENT_KINDS.get(kind, c.EventKind.INFO),
                                            sev, text, data, self._run_id()))
 
@@ -474,35 +520,41 @@ class Worker(WorkerCommands):
     def _schema(self) -> c.Schema:
         return c.Schema(schema_channels(), schema_params(self.defs, self.store.values()))
 
-    def _status(self) -> c.Status:
+    def status(self) -> c.Status:
+        """The status to publish: run state and progress, alarms, loop figures, and which
+        commands the worker takes now (and why not the others)."""
+        allowed, refused = self.availability()
         r = self.run or self.last_run
         state = self._shown
         if r is None:
-            return c.Status(c.RunState(state.value))
+            return c.Status(c.RunState(state.value), allowed=allowed, refused=refused)
         s = r.sim.sample
-        snap = r.loop.stats.snapshot() if r.loop is not None else None
+        loop = r.res.loop
+        snap = loop.stats.snapshot() if loop is not None else None
         alarms = [f"{n} {lv.name.lower()}" for n, lv in r.limits.active().items()]
-        if r.bench_alarms and state in (S.RUNNING, S.PAUSED, S.STOPPING, S.ABORTING):
-            alarms.append(f"bench link: {r.bench_alarms} alarm(s) active")
-        if state in (S.ABORTED, S.FAULT) and r.end_reason:
-            alarms.append(r.end_reason)
-        loop = c.LoopStats()
+        if r.mem.bench_alarms and state in _ACTIVE:
+            alarms.append(f"bench link: {r.mem.bench_alarms} alarm(s) active")
+        if state in (S.ABORTED, S.FAULT) and r.progress.end_reason:
+            alarms.append(r.progress.end_reason)
+        stats = c.LoopStats()
         if snap is not None:
-            loop = c.LoopStats(snap.overruns, snap.late_gt_100us, snap.late_gt_1ms,
-                               _hist_p99_us(snap.lateness_hist, snap.max_late_us), snap.step_p99_us)
-        return c.Status(c.RunState(state.value), r.run_id, r.cycle_arg, s[_I_T],
-                        completion_pct(s[_I_T], r.sim.cycle.duration_s,
-                                       r.sim.finished) / 100.0,
+            stats = c.LoopStats(snap.overruns, snap.late_gt_100us, snap.late_gt_1ms,
+                                _hist_p99_us(snap.lateness_hist, snap.max_late_us),
+                                snap.step_p99_us)
+        pace = r.info.args.pace
+        return c.Status(c.RunState(state.value), r.run_id, r.info.args.cycle, s[_I_T],
+                        r.progress.completion(s[_I_T], r.sim.finished),
                         _MODE_NAMES[int(s[_I_MODE])], int(s[_I_GEAR]),
-                        tuple(alarms), loop, pace=r.args.pace,
-                        speed_factor=None if r.args.pace is c.Pace.OFFLINE else r.factor)
+                        tuple(alarms), stats, pace=pace,
+                        speed_factor=None if pace is c.Pace.OFFLINE else r.info.factor,
+                        allowed=allowed, refused=refused)
 
     def _status_main(self) -> None:
         while True:
             self._dirty.wait(0.5)
             self._dirty.clear()
             try:
-                self.transport.offer_status(self._status())
+                self.transport.offer_status(self.status())
             except Exception:  # noqa: BLE001 - status must keep flowing
                 log.exception("status build failed")
             if not self._threads[0].is_alive():

@@ -2,8 +2,15 @@
 
 Boundary: runs on the worker's control thread only (the idle loop or the run loop's
 between-steps hook claims the command from ``CommandMailbox``), never on a zenoh thread, except
-``_on_fault_rpc`` which only queues. Every refusal carries the reason from the run state table
-or the check that failed; a refused command changes nothing.
+``_on_fault_rpc`` which only queues, and ``refusal``/``availability``, which only read (the
+status thread publishes them).
+
+Commands are a registry (as bluesky's RunEngine ``_command_registry``): one entry per rpc
+method with its handler and the states it is taken in, derived from the supervisor's
+TRANSITIONS through ``CHECKED_AS`` (no second state table). ``refusal(method)`` is the one
+check: ``_dispatch`` refuses with its message, and the status publishes it for every method
+(``Status.allowed``/``refused``), so clients enable controls from what the worker would do.
+A refused command changes nothing and is a ``refused`` event.
 
 Parameters: an edit is validated and applied at a step boundary (``ParamStore``); strategy and
 driver values go into the model at once, ICE-ECU values are written over CAN and the reply
@@ -20,13 +27,16 @@ answer for ICE-ECU parameters. Every change is also a param event with the same 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from realtime_worker import contract as c
 from realtime_worker.bench.interface import InterfaceState
 from realtime_worker.bench.virtual_bench import BenchFaults
+from realtime_worker.run_context import RunCtx, SetWait
 from realtime_worker.run_parts import ECU_NAMES, apply_to_model
-from realtime_worker.run_setup import RunCtx, SetWait, build_run
+from realtime_worker.run_setup import build_run
 from realtime_worker.supervisor import TRANSITIONS, Command, RunState
 from realtime_worker.transport import PendingCommand
 
@@ -42,9 +52,35 @@ if TYPE_CHECKING:
 
 S = RunState
 _NAN = float("nan")
-_COMMANDS = {c.RpcMethod.PAUSE: Command.PAUSE, c.RpcMethod.RESUME: Command.RESUME,
-             c.RpcMethod.STOP: Command.STOP, c.RpcMethod.ABORT: Command.ABORT,
-             c.RpcMethod.RESET: Command.RESET}
+TERMINAL_STATES = frozenset({S.FINISHED, S.ABORTED, S.FAULT})
+
+# rpc method -> the supervisor command whose TRANSITIONS entries say in which states the
+# worker takes it (start arms and starts at once); None: taken in every state.
+CHECKED_AS: dict[c.RpcMethod, Command | None] = {
+    c.RpcMethod.START: Command.ARM, c.RpcMethod.PAUSE: Command.PAUSE,
+    c.RpcMethod.RESUME: Command.RESUME, c.RpcMethod.STOP: Command.STOP,
+    c.RpcMethod.ABORT: Command.ABORT, c.RpcMethod.RESET: Command.RESET,
+    c.RpcMethod.GET_PARAMS: None, c.RpcMethod.SET_PARAMS: None,
+}
+
+
+def states_for(cmd: Command | None) -> frozenset[RunState]:
+    """The states in which TRANSITIONS takes ``cmd`` (every state for None)."""
+    if cmd is None:
+        return frozenset(RunState)
+    return frozenset(s for (s, x) in TRANSITIONS if x is cmd)
+
+
+Handler = Callable[[PendingCommand, float], None]
+
+
+@dataclass(frozen=True, slots=True)
+class Registered:
+    """One entry of the command registry: what runs it and in which states it is taken."""
+
+    handler: Handler
+    checked_as: Command | None
+    states: frozenset[RunState]
 
 
 class WorkerCommands:
@@ -63,6 +99,7 @@ class WorkerCommands:
         _faults: deque[c.FaultKind]
         _shutdown: str
         _shown: RunState
+        _finalising: bool
         _pending_run: RunCtx | None
 
         def _sync_state(self) -> None: ...
@@ -70,52 +107,102 @@ class WorkerCommands:
         def _now(self) -> float: ...
         def _schema(self) -> c.Schema: ...
         def _drain_param_events(self) -> None: ...
+        def _info(self, text: str, sev: c.Severity = c.Severity.INFO) -> None: ...
         def _on_sup_event(self, ev: tuple[float, str, str] |
                           tuple[float, str, str, dict[str, Any]]) -> None: ...
 
-    # ------------------------------------------------------------------ commands
-    def _handle(self, pc: PendingCommand, t_s: float) -> None:
-        req = pc.request
-        m = req.method
-        if m is c.RpcMethod.START:
-            pc.complete(self._start(req, t_s))
-        elif m is c.RpcMethod.GET_PARAMS:
-            assert isinstance(req.args, c.GetParamsArgs)
-            vals = self.store.values()
-            names = req.args.names
-            unknown = [n for n in names or () if n not in vals]
-            if unknown:
-                pc.complete(c.reply_error(c.ErrorCode.REFUSED, f"unknown parameters {unknown}"))
-            else:
-                pc.complete(c.reply_ok({"values": vals if names is None else
-                                        {n: vals[n] for n in names}}))
-        elif m is c.RpcMethod.SET_PARAMS:
-            assert isinstance(req.args, c.SetParamsArgs)
-            self._set_params(pc, dict(req.args.values))
-        else:
-            cmd = _COMMANDS[m]
-            reason = req.args.reason if isinstance(req.args, c.StopArgs) else ""
-            # the backend may already name the caller in the reason: say it once
-            who = f" by {req.caller}" if req.caller and f"by {req.caller}" not in reason else ""
-            res = self.sup.command(cmd, t_s, (reason or f"{cmd.value}") + who)
-            if not res.ok:
-                pc.complete(c.reply_error(c.ErrorCode.REFUSED, res.reason))
-                return
-            if cmd is Command.RESET and self.run is None:
-                self._faults.append(c.FaultKind.CLEAR)
-            self._sync_state()
-            pc.complete(c.reply_ok({"state": self._shown.value, "run_id": self._run_id()}))
+    # ------------------------------------------------------------------ the registry
+    def _register_commands(self) -> None:
+        """The one table of rpc methods: handler and the states it is taken in (from
+        TRANSITIONS); ``dispatch`` and the published status both read it."""
+        handlers: dict[c.RpcMethod, Handler] = {
+            c.RpcMethod.START: self._cmd_start, c.RpcMethod.PAUSE: self._cmd_transition,
+            c.RpcMethod.RESUME: self._cmd_transition, c.RpcMethod.STOP: self._cmd_transition,
+            c.RpcMethod.ABORT: self._cmd_transition, c.RpcMethod.RESET: self._cmd_transition,
+            c.RpcMethod.GET_PARAMS: self._cmd_get_params,
+            c.RpcMethod.SET_PARAMS: self._cmd_set_params,
+        }
+        self.commands: dict[c.RpcMethod, Registered] = {
+            m: Registered(h, CHECKED_AS[m], states_for(CHECKED_AS[m]))
+            for m, h in handlers.items()}
 
-    def _start(self, req: c.RpcRequest, t_s: float) -> c.RpcReply:
+    def refusal(self, method: c.RpcMethod) -> str:
+        """'' if the worker takes ``method`` now, else why not (the refusal's message).
+        Arguments are checked by the handler (a start may still be refused for its cycle)."""
+        entry = self.commands[method]
+        if entry.checked_as is None:
+            return ""
+        state = self._shown
+        if self._finalising or (self.run is not None and self.sup.state in TERMINAL_STATES):
+            return f"cannot {method.value}: run is {state.value}, its safe stop and files " \
+                   "are being finished"
+        if state not in entry.states:
+            ok = [m.value for m, e in self.commands.items()
+                  if e.checked_as is not None and state in e.states]
+            return f"cannot {method.value}: run is {state.value} " \
+                   f"(allowed: {', '.join(ok) or 'none'})"
+        if method is c.RpcMethod.START and self._shutdown:
+            return "cannot start: worker is shutting down"
+        return ""
+
+    def availability(self) -> tuple[tuple[c.RpcMethod, ...], dict[c.RpcMethod, str]]:
+        """(methods taken now, {method: why not} for the others), for the status."""
+        why = {m: self.refusal(m) for m in self.commands}
+        return tuple(m for m, w in why.items() if not w), {m: w for m, w in why.items() if w}
+
+    def _dispatch(self, pc: PendingCommand, t_s: float) -> None:
+        m = pc.request.method
+        why = self.refusal(m)
+        if why:
+            self._on_sup_event((t_s, "refused", why))
+            pc.complete(c.reply_error(c.ErrorCode.REFUSED, why))
+            return
+        self.commands[m].handler(pc, t_s)
+
+    # ------------------------------------------------------------------ handlers
+    def _cmd_get_params(self, pc: PendingCommand, t_s: float) -> None:
+        """The values in force (all, or the names asked for)."""
+        args = pc.request.args
+        assert isinstance(args, c.GetParamsArgs)
+        vals = self.store.values()
+        unknown = [n for n in args.names or () if n not in vals]
+        if unknown:
+            pc.complete(c.reply_error(c.ErrorCode.REFUSED, f"unknown parameters {unknown}"))
+            return
+        pc.complete(c.reply_ok({"values": vals if args.names is None else
+                                {n: vals[n] for n in args.names}}))
+
+    def _cmd_set_params(self, pc: PendingCommand, t_s: float) -> None:
+        """Live edits (see the module docstring for the reply)."""
+        args = pc.request.args
+        assert isinstance(args, c.SetParamsArgs)
+        self._set_params(pc, dict(args.values))
+
+    def _cmd_transition(self, pc: PendingCommand, t_s: float) -> None:
+        """pause, resume, stop, abort, reset: one supervisor transition."""
+        req = pc.request
+        cmd = CHECKED_AS[req.method]
+        assert cmd is not None
+        reason = req.args.reason if isinstance(req.args, c.StopArgs) else ""
+        # the backend may already name the caller in the reason: say it once
+        who = f" by {req.caller}" if req.caller and f"by {req.caller}" not in reason else ""
+        res = self.sup.command(cmd, t_s, (reason or f"{cmd.value}") + who)
+        if not res.ok:
+            pc.complete(c.reply_error(c.ErrorCode.REFUSED, res.reason))
+            return
+        if cmd is Command.RESET and self.run is None:
+            self._faults.append(c.FaultKind.CLEAR)
+        self._sync_state()
+        pc.complete(c.reply_ok({"state": self._shown.value, "run_id": self._run_id()}))
+
+    def _cmd_start(self, pc: PendingCommand, t_s: float) -> None:
+        """Build the run (vehicle, cycle, ICE, recorder), arm and start it; the control
+        thread runs it once the idle loop has ended."""
+        pc.complete(self._start(pc.request))
+
+    def _start(self, req: c.RpcRequest) -> c.RpcReply:
         args = req.args
         assert isinstance(args, c.StartArgs)
-        state = self.sup.state
-        if self.run is not None or (state, Command.ARM) not in TRANSITIONS:
-            allowed = ", ".join(x.value for x in self.sup.allowed()) or "none"
-            return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: run is {state.value} "
-                                 f"(allowed: {allowed})")
-        if self._shutdown:
-            return c.reply_error(c.ErrorCode.REFUSED, "cannot start: worker is shutting down")
         if args.pace not in self.cfg.allowed_paces():
             return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: pace {args.pace.value} "
                                  f"is refused on hardware bench {self.cfg.bench}; a real engine "
@@ -124,8 +211,8 @@ class WorkerCommands:
             r = build_run(self.cfg, args, self.runs_dir, self.store, self.overrides)
         except ValueError as exc:  # bad vehicle, cycle, run id: nothing changed
             return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: {exc}")
-        self.defs = r.defs
-        self.store = r.store
+        self.defs = r.params.defs
+        self.store = r.params.store
         self._faults.append(c.FaultKind.CLEAR)
         self._apply_faults()
         self.bench.activate()
@@ -138,15 +225,15 @@ class WorkerCommands:
             return c.reply_error(c.ErrorCode.REFUSED, res.reason)
         for name, pid in ECU_NAMES.items():  # the calibration in force goes to the ECU
             seq = self.bench.write_param(pid.value, float(self.store.get(name)))
-            r.ecu_seq[seq] = name
+            r.params.ecu_seq[seq] = name
         self.transport.set_run_id(r.run_id)
         self.transport.set_schema(self._schema())
         self.last_run = r
         self._pending_run = r
         self._sync_state()
-        # the parameter set the run starts with, and which of it differs from the defaults
+        meta = r.info.meta  # the parameter set the run starts with, and the edited part of it
         return c.reply_ok({"state": self.sup.state.value, "run_id": r.run_id,
-                           "params": r.meta["params"], "params_edited": r.meta["params_edited"]})
+                           "params": meta["params"], "params_edited": meta["params_edited"]})
 
     def _carry_overrides(self) -> None:
         """Re-apply the operator's earlier edits to a fresh idle store (after a run). Not new
@@ -193,23 +280,23 @@ class WorkerCommands:
                 if n in ack.ice_ecu and r is not None and \
                         self.bench.state is InterfaceState.ACTIVE:
                     seq = self.bench.write_param(ECU_NAMES[n].value, float(v))
-                    r.ecu_seq[seq] = n
+                    r.params.ecu_seq[seq] = n
                     wait.waiting[seq] = n
                 else:
                     accepted[n] = v
         wait.accepted = accepted
         self.transport.set_schema(self._schema())
         if wait.waiting and r is not None:
-            r.set_waits.append(wait)
+            r.params.set_waits.append(wait)
         else:
             pc.complete(c.reply_ok({"accepted": accepted, "refused": wait.refused,
                                     "changes": wait.changes}))
 
     def _on_ecu_acks(self, r: RunCtx, acks: list[Any]) -> None:
         for ack in acks:
-            name = r.ecu_seq.pop(ack.seq, f"ecu_param_{ack.param_id}")
+            name = r.params.ecu_seq.pop(ack.seq, f"ecu_param_{ack.param_id}")
             verdict = "accepted" if ack.accepted else f"refused ({ack.reason.name})"
-            w = next((w for w in r.set_waits if ack.seq in w.waiting), None)
+            w = next((w for w in r.params.set_waits if ack.seq in w.waiting), None)
             d = self.store.defs.get(name)
             edit = w.changes.get(name, {}) if w is not None else {}
             # the ECU's answer decides an ICE-ECU edit; a write that is no edit (the
@@ -236,7 +323,7 @@ class WorkerCommands:
             else:
                 w.refused[name] = f"ICE-ECU refused: {ack.reason.name.lower()}"
             if not w.waiting:
-                r.set_waits.remove(w)
+                r.params.set_waits.remove(w)
                 w.cmd.complete(c.reply_ok({"accepted": w.accepted, "refused": w.refused,
                                            "changes": w.changes}))
 
@@ -267,5 +354,5 @@ class WorkerCommands:
             elif f is c.FaultKind.NAN:
                 v.faults.overrides[("BENCH_ICE_THERMAL", "CoolantTemp")] = _NAN
             elif f is c.FaultKind.RECORDER_STALL and self.run is not None:
-                self.run.recorder.queue_rows = 0  # the real overflow path: push() refuses
+                self.run.res.recorder.queue_rows = 0  # the real overflow path: push() refuses
 

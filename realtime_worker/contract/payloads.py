@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ._codec import VERSION, ContractError, ParamValue, Reader, pack, param_value, unpack
+from .keys import RpcMethod
 from .rpc import Pace
 
 
@@ -84,6 +85,11 @@ class Status:
     # None for offline = as fast as possible). None without a run.
     pace: Pace | None = None
     speed_factor: float | None = None
+    # What the worker takes now: the rpc methods its state allows, and for each of the others
+    # the reason it would refuse it (the refusal's message). Clients enable their controls
+    # from these and keep no copy of the state table. A worker from before them sends neither.
+    allowed: tuple[RpcMethod, ...] = ()
+    refused: Mapping[RpcMethod, str] = field(default_factory=dict)
 
 
 _LOOP_FIELDS: Final = ("overruns", "late_100us", "late_1ms", "jitter_p99_us", "step_p99_us")
@@ -99,7 +105,30 @@ def encode_status(s: Status) -> bytes:
         "seq": s.seq, "wall_time_s": s.wall_time_s,
         "telemetry_dropped": s.telemetry_dropped, "events_lost": s.events_lost,
         "pace": None if s.pace is None else s.pace.value, "speed_factor": s.speed_factor,
+        "allowed": [m.value for m in s.allowed],
+        "refused": {m.value: why for m, why in s.refused.items()},
     })
+
+
+def _methods(r: Reader) -> tuple[tuple[RpcMethod, ...], dict[RpcMethod, str]]:
+    """Status ``allowed`` and ``refused``: known methods, each in at most one of them, every
+    refusal with its reason."""
+    if not (r.has("allowed") or r.has("refused")):
+        return (), {}
+    names = set(m.value for m in RpcMethod)
+    allowed = r.str_list("allowed")
+    raw = r.map_("refused")
+    for name in (*allowed, *raw):
+        if name not in names:
+            raise ContractError(f"status: unknown rpc method {name!r} in allowed/refused")
+    twice = sorted(n for n in set(allowed) if allowed.count(n) > 1 or n in raw)
+    if twice:
+        raise ContractError(f"status: rpc method(s) {', '.join(twice)} listed twice in "
+                            "allowed/refused")
+    bad = sorted(n for n, why in raw.items() if not isinstance(why, str) or not why)
+    if bad:
+        raise ContractError(f"status.refused: {', '.join(bad)} need a reason (non-empty str)")
+    return tuple(RpcMethod(n) for n in allowed), {RpcMethod(n): why for n, why in raw.items()}
 
 
 def decode_status(data: bytes) -> Status:
@@ -111,6 +140,7 @@ def decode_status(data: bytes) -> Status:
         step_p99_us=lr.float_("step_p99_us", 0.0),
     )
     lr.done()
+    allowed, refused = _methods(r)
     s = Status(
         state=r.enum("state", RunState), run_id=r.str_("run_id", True),
         cycle=r.str_("cycle", True), t_s=r.float_("t_s"), progress=r.float_("progress", 0, 1),
@@ -120,6 +150,7 @@ def decode_status(data: bytes) -> Status:
         # optional: a worker from before they were added does not send them
         pace=r.enum("pace", Pace) if r.has("pace") and r.raw("pace") is not None else None,
         speed_factor=r.opt_float("speed_factor") if r.has("speed_factor") else None,
+        allowed=allowed, refused=refused,
     )
     r.done()
     return s

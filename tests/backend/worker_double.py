@@ -114,10 +114,10 @@ class WorkerDouble:
                 return reply_ok({"values": dict(self.values)})
             if req.method is c.RpcMethod.SET_PARAMS:
                 return self._set_params(req)
-            allowed, target = TABLE[req.method]
-            if self.state not in allowed:
-                return reply_error(c.ErrorCode.REFUSED,
-                                   f"{req.method.value} refused in state {self.state.value}")
+            why = self._refusal(req.method)
+            if why:
+                return reply_error(c.ErrorCode.REFUSED, why)
+            target = TABLE[req.method][1]
             if req.method is c.RpcMethod.START:
                 args = req.args
                 assert isinstance(args, c.StartArgs)
@@ -132,6 +132,13 @@ class WorkerDouble:
                 self._finalise()
             self._transition(target, f"{req.method.value} by {req.caller}")
             return reply_ok({"state": self.state.value, "run_id": self.run_id})
+
+    def _refusal(self, method: c.RpcMethod) -> str:
+        """'' if this double takes ``method`` now, else why not (published with the status
+        as the real worker does)."""
+        if method not in TABLE or self.state in TABLE[method][0]:
+            return ""
+        return f"{method.value} refused in state {self.state.value}"
 
     def _set_params(self, req: c.RpcRequest) -> c.RpcReply:
         args = req.args
@@ -174,9 +181,12 @@ class WorkerDouble:
         with self.lock:
             progress = min(1.0, self.t_s / self.cycle_s) if self.run_id else 0.0
             self.seq += 1
+            why = {m: self._refusal(m) for m in c.RpcMethod}
             st = c.Status(state=self.state, run_id=self.run_id, cycle=self.cycle, t_s=self.t_s,
                           progress=progress, hev_mode="hybrid", gear=3, seq=self.seq,
-                          wall_time_s=time.time(), pace=self.pace, speed_factor=self.factor)
+                          wall_time_s=time.time(), pace=self.pace, speed_factor=self.factor,
+                          allowed=tuple(m for m, w in why.items() if not w),
+                          refused={m: w for m, w in why.items() if w})
         self.pub_status.put(c.encode_status(st))
 
     def _finalise(self) -> None:

@@ -68,7 +68,7 @@ def test_run_a_cycle_live_to_history(page: Any, stack: Stack) -> None:
     assert tile(page, "coolant_temp_k") == "—" and tile(page, "catalyst_temp_k") == "—"
     expect(page.locator("#btn-pause")).to_be_enabled()
     expect(page.locator("#btn-start")).to_be_disabled()
-    expect(page.locator("#why-start")).to_contain_text("now running")
+    expect(page.locator("#why-start")).to_contain_text("running")
     page.evaluate("window.scrollTo(0, 0)")
     shot(page, "03-console-running")
     expect(page.locator("#state .badge")).to_have_text("finished", timeout=30_000)

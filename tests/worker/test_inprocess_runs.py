@@ -47,13 +47,13 @@ def _run(w, cycle: Path, run_id: str, **args: object) -> None:  # type: ignore[n
                                              "run_id": run_id, **args}))
     assert rep.ok, rep.error
     wait_until(lambda: w.last_run is not None and w.last_run.run_id == run_id
-               and w._shown.value in ("finished", "aborted", "fault"), 120.0, f"run {run_id}")
+               and w.state.value in ("finished", "aborted", "fault"), 120.0, f"run {run_id}")
 
 
 def test_measured_temperatures_reach_the_hev_ecu(tmp_path: Path, cycle_csv: Path) -> None:
     with _worker(tmp_path) as w:
         _run(w, cycle_csv, "temps", ice_source="bench", pace="offline")
-        assert w._shown.value == "finished"
+        assert w.state.value == "finished"
         ecu = w.last_run.sim.ecu
         assert ecu is not None
         with MDF(tmp_path / "data/runs/temps/recording.mf4") as mdf:
@@ -95,9 +95,9 @@ def test_offline_run_waits_for_a_slow_writer(tmp_path: Path, cycle_csv: Path,
     with _worker(tmp_path, recorder={"queue_rows": 100, "block_rows": 1}) as w:
         _run(w, cycle_csv, "slow", pace="offline")
         r = w.last_run
-        assert w._shown.value == "finished", r.end_reason
-        stats = r.recorder.stats
-        assert not r.recorder.overflowed
+        assert w.state.value == "finished", r.progress.end_reason
+        stats = r.res.recorder.stats
+        assert not r.res.recorder.overflowed
         assert stats.waits > 0, "the writer never fell behind: the test proves nothing"
         assert stats.rows_written == stats.rows_pushed == round(r.sim.t_s / 0.001)
         assert stats.max_queue < 100
@@ -108,7 +108,7 @@ def test_unreachable_accelerated_pace_is_reported(tmp_path: Path, cycle_csv: Pat
     events: list[Any] = []
     with _worker(tmp_path, events) as w:
         _run(w, cycle_csv, "fast", pace="accelerated", speed_factor=1000.0)
-        assert w._shown.value == "finished"
+        assert w.state.value == "finished"
         warn = [e for e in events if "requested" in e.text]
         assert len(warn) == 1 and warn[0].severity is c.Severity.WARNING, [e.text for e in events]
         assert "1000x requested" in warn[0].text
@@ -120,8 +120,8 @@ def test_conventional_vehicle_runs_without_battery_limits(tmp_path: Path,
     with _worker(tmp_path) as w:
         _run(w, cycle_csv, "conv", vehicle="golf_tsi_conventional", pace="offline")
         r = w.last_run
-        assert w._shown.value == "finished", r.end_reason
-        assert r.meta["limits_not_applied"] == ["soc"]
+        assert w.state.value == "finished", r.progress.end_reason
+        assert r.info.meta["limits_not_applied"] == ["soc"]
         assert r.sim.fuel_kg > 0.0
 
 
@@ -134,8 +134,8 @@ def test_an_edit_is_logged_once_and_said_to_stay_in_force(tmp_path: Path,
         assert rep.ok and "driver_kp_n_per_mps" in rep.result["accepted"], rep
         for run_id in ("one", "two"):
             _run(w, cycle_csv, run_id, pace="offline")
-            assert w._shown.value == "finished"
-            assert w.last_run.store.values()["driver_kp_n_per_mps"] == 9000.0
+            assert w.state.value == "finished"
+            assert w.last_run.params.store.values()["driver_kp_n_per_mps"] == 9000.0
         edits = [e for e in events if e.kind is c.EventKind.PARAM
                  and "driver_kp_n_per_mps" in e.text]
         assert len(edits) == 1, [e.text for e in edits]  # the edit itself, not once per run
@@ -152,7 +152,7 @@ def test_ice_ecu_refusal_over_can_leaves_the_old_value_in_force(
         rep = w.mailbox(c.make_request("start", {"cycle": str(cycle_csv), "run_id": "ecu",
                                                  "vehicle": "golf_gte_p2", "pace": "realtime"}))
         assert rep.ok, rep.error
-        wait_until(lambda: w.run is not None and w.run.link_up and w.run.sim.t_s > 0.5, 30.0,
+        wait_until(lambda: w.run is not None and w.run.mem.link_up and w.run.sim.t_s > 0.5, 30.0,
                    "run with the bench link up")
         # from now on this ECU refuses lambda targets above 1.02 (the worker's definitions,
         # made at run start, still allow 0.8..1.2): the refusal comes over CAN, after the
@@ -176,7 +176,7 @@ def test_a_clean_finish_leaves_the_verified_recording_only(tmp_path: Path,
     says so, and the MDF4's state channels show the model's state names."""
     with _worker(tmp_path) as w:
         _run(w, cycle_csv, "clean", pace="offline")
-        assert w._shown.value == "finished", w.last_run.end_reason
+        assert w.state.value == "finished", w.last_run.progress.end_reason
     run_dir = tmp_path / "data/runs/clean"
     assert sorted(p.name for p in run_dir.iterdir()) == ["recording.mf4", "run.json"]
     rec = json.loads((run_dir / "run.json").read_text())["results"]["recording"]
@@ -210,7 +210,7 @@ def test_journal_kept_and_said_when_the_recording_does_not_verify(
     events: list[Any] = []
     with _worker(tmp_path, events) as w:
         _run(w, cycle_csv, "damaged", pace="offline")
-        assert w._shown.value == "finished", w.last_run.end_reason
+        assert w.state.value == "finished", w.last_run.progress.end_reason
     run_dir = tmp_path / "data/runs/damaged"
     assert (run_dir / "journal.bin").is_file()
     kept = json.loads((run_dir / "run.json").read_text())["results"]["recording"]["journal_kept"]

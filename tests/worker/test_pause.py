@@ -28,29 +28,29 @@ def test_pause_holds_resumes_and_times_out(tmp_path: Path, cycle_csv: Path,
     w = inprocess_worker(tmp_path, safety={"max_pause_s": LIMIT_S})
     w.start()
     try:
-        wait_until(lambda: w._t_bench > 2 * LIMIT_S, 30.0, "worker older than the limit")
+        wait_until(lambda: w.bench_time_s > 2 * LIMIT_S, 30.0, "worker older than the limit")
         rep = w.mailbox(c.make_request("start", {"cycle": str(cycle_csv), "run_id": "p",
                                                  "vehicle": "golf_gte_p2", **pace}))
         assert rep.ok, rep.error
-        wait_until(lambda: w._shown.value == "running", 30.0, "running")
+        wait_until(lambda: w.state.value == "running", 30.0, "running")
         time.sleep(0.3)
 
         assert _call(w, "pause").ok
         t_model = w.run.sim.t_s
         time.sleep(0.5 * LIMIT_S)  # half the limit: still paused, model time stands still
-        assert w._shown.value == "paused", w.run.end_reason
+        assert w.state.value == "paused", w.run.progress.end_reason
         assert w.run.sim.t_s == t_model
 
         assert _call(w, "resume").ok
         wait_until(lambda: w.run.sim.t_s > t_model + 0.2, 10.0, "model time runs again")
-        assert w._shown.value == "running"
+        assert w.state.value == "running"
 
         assert _call(w, "pause").ok  # a second pause gets a clock of its own
         time.sleep(0.5 * LIMIT_S)
-        assert w._shown.value == "paused"
-        wait_until(lambda: w.last_run is not None and w._shown.value == "aborted",
+        assert w.state.value == "paused"
+        wait_until(lambda: w.last_run is not None and w.state.value == "aborted",
                    10.0 * LIMIT_S, "aborted by the pause limit")
-        assert "paused longer than max_pause_s (1 s)" in w.last_run.end_reason
+        assert "paused longer than max_pause_s (1 s)" in w.last_run.progress.end_reason
     finally:
         w.request_shutdown("test done")
         assert w.join(30.0)

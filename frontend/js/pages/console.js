@@ -1,8 +1,9 @@
 // Bench console: start a run (cycle, vehicle, ICE source, simulated ICE model and its start
 // condition, pace), pause/resume/stop/abort/reset,
 // live numbers from the WebSocket, alarms with acknowledge, event log, embedded Rerun viewer.
-// Buttons the state machine (or the role, or the lock) does not allow are disabled and a
-// caption says why.
+// Buttons the worker does not take now (its status says which it takes and why not the others:
+// status.allowed / status.refused), or the role or the lock do not allow, are disabled and
+// their title and caption say why.
 
 import { get, post } from "../api.js";
 import { LiveSocket } from "../live.js";
@@ -30,15 +31,6 @@ const TILES = [
 ];
 const OPTIONAL = new Set(["coolant_temp_k", "catalyst_temp_k"]);
 
-// command -> states in which the worker accepts it, and the reason when it does not.
-const RULES = {
-  start: [["idle", "finished", "aborted"], "needs idle, finished or aborted"],
-  pause: [["running"], "only while running"],
-  resume: [["paused"], "only while paused"],
-  stop: [["running", "paused"], "only while running or paused"],
-  reset: [["fault", "finished", "aborted"], "only after fault, finish or abort"],
-  abort: [["running", "paused", "armed", "stopping"], "no run to abort"],
-};
 const ACTIVE = ["running", "paused", "armed", "stopping", "aborting"];
 // Below this share of the requested speed factor the achieved pace is shown as a warning.
 const PACE_WARN_SHARE = 0.9;
@@ -186,17 +178,18 @@ export async function render(root, ctx) {
     if (me.role === "viewer") return "viewer role: read only";
     if (!s.alive) return "bench offline";
     if (s.lock && s.lock !== me.username) return `locked by ${s.lock}`;
-    const state = s.status.state || "idle";
-    const [ok, why] = RULES[cmd];
-    return ok.includes(state) ? null : `${why} (now ${state})`;
+    const st = s.status;
+    if ((st.allowed || []).includes(cmd)) return null;
+    return (st.refused || {})[cmd] || `the worker does not say it takes ${cmd} now`;
   }
 
   function updateControls() {
-    for (const cmd of Object.keys(RULES)) {
+    for (const cmd of Object.keys(buttons)) {
       const why = reason(cmd);
       buttons[cmd].disabled = why !== null;
       buttons[cmd].title = why || "";
-      captions[cmd].textContent = why || "";
+      // the caption is short ("run is idle (allowed: start)"), the title the worker's words
+      captions[cmd].textContent = why ? why.replace(/^cannot \w+: /, "") : "";
     }
     // What Start will run, since the form may be below the fold.
     const chosenIce = iceLabel(iceChoice());
