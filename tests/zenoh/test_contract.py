@@ -77,6 +77,34 @@ def test_status_without_pace_from_an_older_worker() -> None:
     assert (got.pace, got.speed_factor, got.run_id) == (None, None, "r-1")
 
 
+def test_status_allowed_and_refused_commands() -> None:
+    """The commands the worker takes now and why not the others travel with the status;
+    a worker from before them sends neither; anything else that is not a known method, a
+    method in both, or a refusal without a reason is refused by name."""
+    m = c.RpcMethod
+    st = c.Status(c.RunState.ARMED, allowed=(m.RESET, m.ABORT, m.GET_PARAMS),
+                  refused={m.START: "cannot start: run is armed (allowed: abort, reset)"})
+    assert c.decode_status(c.encode_status(st)) == st
+    d = _status_dict()
+    del d["allowed"], d["refused"]
+    got = c.decode_status(pack(d))
+    assert (got.allowed, got.refused) == ((), {})
+    for mutate, message in [
+        (lambda d: d.update(allowed=["jump"]), "unknown rpc method 'jump'"),
+        (lambda d: d.update(refused={"jump": "no"}), "unknown rpc method 'jump'"),
+        (lambda d: d.update(allowed=["stop"], refused={"stop": "no"}), "stop listed twice"),
+        (lambda d: d.update(allowed=["stop", "stop"]), "stop listed twice"),
+        (lambda d: d.update(refused={"stop": ""}), r"status.refused: stop need a reason"),
+        (lambda d: d.update(refused={"stop": 3}), r"status.refused: stop need a reason"),
+        (lambda d: d.update(allowed="stop"), r"status.allowed: expected list of str"),
+        (lambda d: d.pop("allowed"), r"status: missing field 'allowed'"),
+    ]:
+        d = _status_dict()
+        mutate(d)
+        with pytest.raises(c.ContractError, match=message):
+            c.decode_status(pack(d))
+
+
 def test_event_round_trip() -> None:
     assert c.decode_event(c.encode_event(EVENT)) == EVENT
 
