@@ -41,7 +41,7 @@ from typing import Any
 
 from realtime_worker import contract as c
 from realtime_worker.bench.can_bench import CanBench
-from realtime_worker.bench.interface import BenchCommand, InterfaceState, Measurement
+from realtime_worker.bench.interface import BenchCommand, BenchMeasurement, InterfaceState
 from realtime_worker.bench.virtual_bench import VirtualBench
 from realtime_worker.bench.virtual_plant import EngineCurves
 from realtime_worker.bench.watchdog import AlarmSeverity
@@ -246,7 +246,8 @@ class Worker(WorkerCommands):
             teardown_realtime(session)
             for tid in helpers:
                 _set_other(tid)
-        self._finalising = True
+        self._finalising = True  # no state command is taken until the files exist
+        self._dirty.set()
         self.run = None
         self.last_run = r
         self._end_run(r, snap, time.monotonic() - prog.wall0)
@@ -321,7 +322,7 @@ class Worker(WorkerCommands):
                 self.sup.command(Command.FAULT, r.sim.t_s, r.mem.model_error)
         self._supervise(r)
 
-    def _read(self, r: RunCtx, tb: float) -> Measurement:
+    def _read(self, r: RunCtx, tb: float) -> BenchMeasurement:
         """Bench frames in; watchdog alarms to the supervisor, ICE-ECU acks to their edits."""
         m = self.bench.read(tb)
         alarms = self.bench.pop_alarms()
@@ -343,7 +344,7 @@ class Worker(WorkerCommands):
         mem.bench_alarms = m.alarm_count
         return m
 
-    def _update(self, r: RunCtx, k: int, tb: float, m: Measurement) -> tuple[float, ...]:
+    def _update(self, r: RunCtx, k: int, tb: float, m: BenchMeasurement) -> tuple[float, ...]:
         """Model step (the ICE measured on the bench, an FMU or simulated), the commands for
         the bench, limit checks; returns the step's recorded row."""
         sup, sim, mem = self.sup, r.sim, r.mem

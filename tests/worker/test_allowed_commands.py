@@ -145,9 +145,9 @@ def test_published_commands_are_the_accepted_ones(r: Rig, tmp_path: Path) -> Non
     assert (S.IDLE, M.RESET) not in w.taken and w.allowed[S.FINISHED] == {M.START, M.RESET}
 
 
-FAILING_DO_STEP = """        def do_step(self, current_time, step_size):
-            if current_time > 1.0:
-                raise RuntimeError("toy engine seized")
+FAILING_DO_STEP = """    def do_step(self, current_time, step_size):
+        if current_time > 1.0:
+            raise RuntimeError("toy engine seized")
 """
 
 
@@ -158,7 +158,7 @@ def test_fault_state_allows_reset_only(r: Rig, tmp_path: Path) -> None:
     from tests.worker.test_fmu_start import _mapping
 
     src = tmp_path / "toy_engine.py"
-    source = FMU_SOURCE.replace("        def do_step(self, current_time, step_size):\n",
+    source = FMU_SOURCE.replace("    def do_step(self, current_time, step_size):\n",
                                 FAILING_DO_STEP)
     assert source != FMU_SOURCE
     src.write_text(source)
