@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from realtime_worker import contract as c
+from realtime_worker.contract import RunState
 from realtime_worker.ice_setup import FmuLink
 from realtime_worker.limits import LimitMonitor
 from realtime_worker.loop import Loop, Mode
@@ -28,7 +29,6 @@ from realtime_worker.model.results import RunSummary, completion_pct
 from realtime_worker.model.simulation import Simulation
 from realtime_worker.params import ParamDef, ParamStore
 from realtime_worker.recorder import Recorder
-from realtime_worker.supervisor import RunState
 from realtime_worker.transport import PendingCommand
 
 # Below this share of the requested speed factor an accelerated run is reported as too slow.

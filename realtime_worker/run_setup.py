@@ -28,6 +28,7 @@ from realtime_worker.config import (
     read_vehicle,
     vehicle_path,
 )
+from realtime_worker.contract import RunState
 from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import FmuLink, build_simulation, check_fmu_realtime, ice_choice
 from realtime_worker.limits import LimitMonitor
@@ -53,7 +54,6 @@ from realtime_worker.run_parts import (
     param_defs,
     results,
 )
-from realtime_worker.supervisor import RunState
 
 _SLICE_RE = re.compile(r"^(?P<name>.+)@(?P<a>\d+(\.\d+)?):(?P<b>\d+(\.\d+)?)$")
 _MODES = {c.Pace.REALTIME: Mode.REALTIME, c.Pace.ACCELERATED: Mode.ACCELERATED,

@@ -47,6 +47,7 @@ from realtime_worker.bench.virtual_plant import EngineCurves
 from realtime_worker.bench.watchdog import AlarmSeverity
 from realtime_worker.bench_config import BenchConfig
 from realtime_worker.config import load_vehicle
+from realtime_worker.contract import RunState
 from realtime_worker.loop import (
     LATENESS_EDGES_NS,
     Loop,
@@ -66,7 +67,7 @@ from realtime_worker.recorder import recover_all
 from realtime_worker.run_context import RunCtx
 from realtime_worker.run_parts import ALL_CHANNELS, param_defs, schema_channels, schema_params
 from realtime_worker.run_setup import finish_run, mark_recovered, preload_vehicles
-from realtime_worker.supervisor import Command, RunState, Supervisor
+from realtime_worker.supervisor import Command, Supervisor
 from realtime_worker.transport import CommandMailbox, WorkerTransport
 from realtime_worker.worker_commands import TERMINAL_STATES as _TERMINAL
 from realtime_worker.worker_commands import WorkerCommands

@@ -34,10 +34,11 @@ from typing import TYPE_CHECKING, Any
 from realtime_worker import contract as c
 from realtime_worker.bench.interface import InterfaceState
 from realtime_worker.bench.virtual_bench import BenchFaults
+from realtime_worker.contract import RunState
 from realtime_worker.run_context import RunCtx, SetWait
 from realtime_worker.run_parts import ECU_NAMES, apply_to_model
 from realtime_worker.run_setup import build_run
-from realtime_worker.supervisor import TRANSITIONS, Command, RunState
+from realtime_worker.supervisor import TRANSITIONS, Command
 from realtime_worker.transport import PendingCommand
 
 if TYPE_CHECKING:
