@@ -62,10 +62,10 @@ from realtime_worker.mapfiles import load_map_set
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.simulation import CHANNEL_INDEX, Simulation, state_names
-from realtime_worker.params import ParamStore
+from realtime_worker.param_edits import ParamEdits
 from realtime_worker.recorder import recover_all
 from realtime_worker.run_context import RunCtx
-from realtime_worker.run_parts import ALL_CHANNELS, param_defs, schema_channels, schema_params
+from realtime_worker.run_parts import ALL_CHANNELS, param_defs, schema_channels
 from realtime_worker.run_setup import finish_run, mark_recovered, preload_vehicles
 from realtime_worker.supervisor import Command, Supervisor
 from realtime_worker.transport import CommandMailbox, WorkerTransport
@@ -94,16 +94,15 @@ class Worker(WorkerCommands):
         self.runs_dir = Path(cfg.data_dir) / "runs"
         self.mailbox = CommandMailbox(ack_timeout_s=1.0)
         self.sup = Supervisor(self, cfg.safety.dyno_ramp_rad_s2, self._on_sup_event)
+        self.bench = CanBench()
         vp = load_vehicle(None)
-        self.defs = param_defs(Simulation(vp, Cycle("idle", [0.0, 1.0], [0.0, 0.0])))
-        self.store = ParamStore(self.defs)
-        self.overrides: dict[str, Any] = {}  # explicit edits: carried into every run
+        self.edits = ParamEdits(param_defs(Simulation(vp, Cycle("idle", [0.0, 1.0], [0.0, 0.0]))),
+                                self.bench, self._on_sup_event, self._publish_schema)
         self.transport = WorkerTransport(
             cfg.bench, cfg.zenoh.settings(), self.mailbox, self._schema(),
             step_s=self.dt_s, batch_rows=cfg.telemetry.batch_rows,
             decimation=cfg.telemetry.decimation, pool_batches=cfg.telemetry.pool_batches,
             fault_handler=self._on_fault_rpc)
-        self.bench = CanBench()
         self.virtual: VirtualBench | None = None
         self.run: RunCtx | None = None
         self.last_run: RunCtx | None = None
@@ -256,7 +255,7 @@ class Worker(WorkerCommands):
     def _end_run(self, r: RunCtx, snap: LoopStatsSnapshot, loop_wall_s: float) -> None:
         """After the loop: files (MDF4, run.json), waiting edits answered, the idle store."""
         try:
-            report = finish_run(r, snap, loop_wall_s, self.store.values(), self.sup.state)
+            report = finish_run(r, snap, loop_wall_s, self.edits.store.values(), self.sup.state)
             if report.journal_kept:
                 self._info(f"run {r.run_id}: journal kept next to the recording: "
                            f"{report.journal_kept}", c.Severity.WARNING)
@@ -266,8 +265,9 @@ class Worker(WorkerCommands):
                     **sw.refused, **{n: "run ended before the ICE-ECU answered"
                                      for n in sw.waiting.values()}}}))
             self._finalising = False
-            self.store = ParamStore(self.defs)  # idle store: this vehicle's defaults ...
-            self._carry_overrides()  # ... plus the operator's edits
+            kept = self.edits.end(self._now())  # the idle store: defaults + the edits
+            if kept:
+                self._info(kept)
             self._sync_state()
             self._info(f"run {r.run_id} {self.sup.state.value}: {r.progress.end_reason}")
             short = r.progress.pace_shortfall(r.info, r.sim.t_s, loop_wall_s)
@@ -338,7 +338,7 @@ class Worker(WorkerCommands):
             self._dirty.set()
         acks = self.bench.pop_acks()
         if acks:
-            self._on_ecu_acks(r, acks)
+            self.edits.on_acks(r, acks)
         mem = r.mem
         if m.valid:
             mem.link_up = True
@@ -511,16 +511,15 @@ class Worker(WorkerCommands):
         self.transport.offer_event(c.Event(t, time.time(), _EVENT_KINDS.get(kind, c.EventKind.INFO),
                                            sev, text, data, self._run_id()))
 
-    def _drain_param_events(self) -> None:
-        while self.store.events:
-            self._on_sup_event(self.store.events.popleft())
-
     def _info(self, text: str, sev: c.Severity = c.Severity.INFO) -> None:
         self.transport.offer_event(c.Event(self._now(), time.time(), c.EventKind.INFO, sev,
                                            text, {}, self._run_id()))
 
     def _schema(self) -> c.Schema:
-        return c.Schema(schema_channels(), schema_params(self.defs, self.store.values()))
+        return c.Schema(schema_channels(), self.edits.schema())
+
+    def _publish_schema(self) -> None:
+        self.transport.set_schema(self._schema())
 
     def status(self) -> c.Status:
         """The status to publish: run state and progress, alarms, loop figures, and which

@@ -12,17 +12,7 @@ check: ``_dispatch`` refuses with its message, and the status publishes it for e
 (``Status.allowed``/``refused``), so clients enable controls from what the worker would do.
 A refused command changes nothing and is a ``refused`` event.
 
-Parameters: an edit is validated and applied at a step boundary (``ParamStore``); strategy and
-driver values go into the model at once, ICE-ECU values are written over CAN and the reply
-waits for the ECU's acknowledge (or its timeout). Edits are kept for the worker's life and
-carried into later runs (a calibration stays in force until changed); an edit back to the
-vehicle's default ends that (a reset). Each run records the values it starts with and which
-of them differ from the defaults (the start reply, run.json ``params``/``params_edited``).
-
-The set_params reply is ``{"accepted": {name: value}, "refused": {name: reason},
-"changes": {name: {name, old, new, unit, accepted, reason}}}``: ``changes`` holds the worker's
-own old and new value of every edit (the audit trail stores these), updated by the ICE-ECU's
-answer for ICE-ECU parameters. Every change is also a param event with the same data.
+Parameter edits: ``param_edits.ParamEdits`` (the handlers hand them over).
 """
 
 from __future__ import annotations
@@ -32,11 +22,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from realtime_worker import contract as c
-from realtime_worker.bench.interface import InterfaceState
 from realtime_worker.bench.virtual_bench import BenchFaults
 from realtime_worker.contract import RunState
-from realtime_worker.run_context import RunCtx, SetWait
-from realtime_worker.run_parts import ECU_NAMES, apply_to_model
+from realtime_worker.run_context import RunCtx
 from realtime_worker.run_setup import build_run
 from realtime_worker.supervisor import TRANSITIONS, Command
 from realtime_worker.transport import PendingCommand
@@ -47,7 +35,7 @@ if TYPE_CHECKING:
     from realtime_worker.bench.can_bench import CanBench
     from realtime_worker.bench.virtual_bench import VirtualBench
     from realtime_worker.bench_config import BenchConfig
-    from realtime_worker.params import ParamDef, ParamStore
+    from realtime_worker.param_edits import ParamEdits
     from realtime_worker.supervisor import Supervisor
     from realtime_worker.transport import WorkerTransport
 
@@ -88,9 +76,7 @@ class WorkerCommands:
     if TYPE_CHECKING:  # provided by Worker
         cfg: BenchConfig
         sup: Supervisor
-        store: ParamStore
-        defs: list[ParamDef]
-        overrides: dict[str, Any]
+        edits: ParamEdits
         run: RunCtx | None
         last_run: RunCtx | None
         bench: CanBench
@@ -107,7 +93,6 @@ class WorkerCommands:
         def _run_id(self) -> str | None: ...
         def _now(self) -> float: ...
         def _schema(self) -> c.Schema: ...
-        def _drain_param_events(self) -> None: ...
         def _info(self, text: str, sev: c.Severity = c.Severity.INFO) -> None: ...
         def _on_sup_event(self, ev: tuple[float, str, str] |
                           tuple[float, str, str, dict[str, Any]]) -> None: ...
@@ -165,19 +150,15 @@ class WorkerCommands:
         """The values in force (all, or the names asked for)."""
         args = pc.request.args
         assert isinstance(args, c.GetParamsArgs)
-        vals = self.store.values()
-        unknown = [n for n in args.names or () if n not in vals]
-        if unknown:
-            pc.complete(c.reply_error(c.ErrorCode.REFUSED, f"unknown parameters {unknown}"))
-            return
-        pc.complete(c.reply_ok({"values": vals if args.names is None else
-                                {n: vals[n] for n in args.names}}))
+        pc.complete(self.edits.get(args.names))
 
     def _cmd_set_params(self, pc: PendingCommand, t_s: float) -> None:
-        """Live edits (see the module docstring for the reply)."""
+        """Live edits (``ParamEdits.submit``): live-editable values only during a run."""
         args = pc.request.args
         assert isinstance(args, c.SetParamsArgs)
-        self._set_params(pc, dict(args.values))
+        r = self.run
+        active = r is not None and self.sup.state in (S.RUNNING, S.PAUSED, S.ARMED)
+        self.edits.submit(pc, dict(args.values), r, active, self._now())
 
     def _cmd_transition(self, pc: PendingCommand, t_s: float) -> None:
         """pause, resume, stop, abort, reset: one supervisor transition."""
@@ -209,11 +190,9 @@ class WorkerCommands:
                                  f"is refused on hardware bench {self.cfg.bench}; a real engine "
                                  "and dyno run in real time only")
         try:
-            r = build_run(self.cfg, args, self.runs_dir, self.store, self.overrides)
+            r = build_run(self.cfg, args, self.runs_dir, self.edits.store, self.edits.overrides)
         except ValueError as exc:  # bad vehicle, cycle, run id: nothing changed
             return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: {exc}")
-        self.defs = r.params.defs
-        self.store = r.params.store
         self._faults.append(c.FaultKind.CLEAR)
         self._apply_faults()
         self.bench.activate()
@@ -224,9 +203,7 @@ class WorkerCommands:
         if not res.ok:  # cannot happen after the ARM check; never leave the bench active
             self.bench.deactivate(success=False)
             return c.reply_error(c.ErrorCode.REFUSED, res.reason)
-        for name, pid in ECU_NAMES.items():  # the calibration in force goes to the ECU
-            seq = self.bench.write_param(pid.value, float(self.store.get(name)))
-            r.params.ecu_seq[seq] = name
+        self.edits.start(r)
         self.transport.set_run_id(r.run_id)
         self.transport.set_schema(self._schema())
         self.last_run = r
@@ -235,98 +212,6 @@ class WorkerCommands:
         meta = r.info.meta  # the parameter set the run starts with, and the edited part of it
         return c.reply_ok({"state": self.sup.state.value, "run_id": r.run_id,
                            "params": meta["params"], "params_edited": meta["params_edited"]})
-
-    def _carry_overrides(self) -> None:
-        """Re-apply the operator's earlier edits to a fresh idle store (after a run). Not new
-        edits: no parameter events (they were audited when made); one info line says which
-        values stay in force instead of the vehicle's defaults."""
-        known = {n: v for n, v in self.overrides.items() if n in self.store.defs}
-        if not known:
-            return
-        res = self.store.submit(known, False, self._now())
-        if res.ok:
-            self.store.apply_pending(self._now(), False)
-        self.store.events.clear()
-        kept = ", ".join(f"{n}={v:g}" if isinstance(v, float) else f"{n}={v}"
-                         for n, v in sorted(known.items()))
-        self._info(f"earlier edits stay in force for the next runs: {kept}"
-                   if res.ok else f"earlier edits could not be re-applied: {dict(res.reasons)}")
-
-    def _set_params(self, pc: PendingCommand, values: dict[str, Any]) -> None:
-        r = self.run
-        active = r is not None and self.sup.state in (S.RUNNING, S.PAUSED, S.ARMED)
-        t = self._now()
-        res = self.store.submit(values, active, t)
-        if not res.ok:
-            self._drain_param_events()
-            pc.complete(c.reply_ok({"accepted": {}, "refused": dict(res.reasons),
-                                    "changes": {ch.name: ch.data() for ch in res.changes}}))
-            return
-        acks = self.store.apply_pending(t, active)
-        self._drain_param_events()
-        accepted: dict[str, Any] = {}
-        wait = SetWait(pc)
-        for ack in acks:
-            wait.changes.update({ch.name: ch.data() for ch in ack.changes})
-            if not ack.applied:
-                wait.refused.update(ack.reasons)
-                continue
-            if r is not None:
-                apply_to_model(r.sim, self.store.defs, ack)
-            for n, v in ack.values.items():
-                if c.param_edited(self.store.defs[n].default, v):
-                    self.overrides[n] = v
-                else:  # back to the vehicle's default: nothing to carry into later runs
-                    self.overrides.pop(n, None)
-                if n in ack.ice_ecu and r is not None and \
-                        self.bench.state is InterfaceState.ACTIVE:
-                    seq = self.bench.write_param(ECU_NAMES[n].value, float(v))
-                    r.params.ecu_seq[seq] = n
-                    wait.waiting[seq] = n
-                else:
-                    accepted[n] = v
-        wait.accepted = accepted
-        self.transport.set_schema(self._schema())
-        if wait.waiting and r is not None:
-            r.params.set_waits.append(wait)
-        else:
-            pc.complete(c.reply_ok({"accepted": accepted, "refused": wait.refused,
-                                    "changes": wait.changes}))
-
-    def _on_ecu_acks(self, r: RunCtx, acks: list[Any]) -> None:
-        for ack in acks:
-            name = r.params.ecu_seq.pop(ack.seq, f"ecu_param_{ack.param_id}")
-            verdict = "accepted" if ack.accepted else f"refused ({ack.reason.name})"
-            w = next((w for w in r.params.set_waits if ack.seq in w.waiting), None)
-            d = self.store.defs.get(name)
-            edit = w.changes.get(name, {}) if w is not None else {}
-            # the ECU's answer decides an ICE-ECU edit; a write that is no edit (the
-            # calibration sent at run start) has no old value
-            change = {"name": name, "old": edit.get("old"), "new": float(ack.value),
-                      "unit": d.unit if d is not None else "", "accepted": bool(ack.accepted),
-                      "reason": "" if ack.accepted
-                      else f"ICE-ECU refused: {ack.reason.name.lower()}", "via": "ice_ecu_can"}
-            self._on_sup_event((r.sim.t_s, "param",
-                                f"ICE-ECU {name} = {ack.value:g} {verdict} over CAN", change))
-            old = edit.get("old")
-            if not ack.accepted and old is not None and name in self.store.defs:
-                # the ECU keeps its old value: so must the store and the carried edits
-                self.store.revert(name, old)
-                if name in self.overrides and self.overrides[name] == edit.get("new"):
-                    self.overrides[name] = old
-            if w is None:
-                continue
-            del w.waiting[ack.seq]
-            if name in w.changes:
-                w.changes[name] = {k: v for k, v in change.items() if k != "via"}
-            if ack.accepted:
-                w.accepted[name] = ack.value
-            else:
-                w.refused[name] = f"ICE-ECU refused: {ack.reason.name.lower()}"
-            if not w.waiting:
-                r.params.set_waits.remove(w)
-                w.cmd.complete(c.reply_ok({"accepted": w.accepted, "refused": w.refused,
-                                           "changes": w.changes}))
 
     # ------------------------------------------------------------------ faults (tests)
     def _on_fault_rpc(self, fault: c.FaultKind) -> c.RpcReply:

@@ -160,13 +160,13 @@ def test_ice_ecu_refusal_over_can_leaves_the_old_value_in_force(
         lam = vp.ECU_PARAMS[EcuParam.LAMBDA_TARGET.value]
         monkeypatch.setitem(vp.ECU_PARAMS, EcuParam.LAMBDA_TARGET.value,
                             vp.EcuParamSpec(lam.param, lam.minimum, 1.02, lam.default, True))
-        old = w.store.get("ice_ecu_lambda_target")
+        old = w.edits.store.get("ice_ecu_lambda_target")
         rep = w.mailbox(c.make_request("set_params",
                                        {"values": {"ice_ecu_lambda_target": 1.1}}))
         assert rep.ok, rep.error
         assert "ICE-ECU refused" in rep.result["refused"]["ice_ecu_lambda_target"], rep.result
-        assert w.store.get("ice_ecu_lambda_target") == old  # what is in force, not 1.1
-        assert w.overrides.get("ice_ecu_lambda_target", old) == old
+        assert w.edits.store.get("ice_ecu_lambda_target") == old  # what is in force, not 1.1
+        assert w.edits.overrides.get("ice_ecu_lambda_target", old) == old
         w.mailbox(c.make_request("abort", {}))
 
 
