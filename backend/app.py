@@ -1,8 +1,9 @@
 """`create_app(settings, link=None)`: the FastAPI application factory.
 
 Boundary: wiring only. Nothing happens at import; the lifespan opens the database, creates
-the first user if there is none, starts the zenoh link, the fleet watchdog and (if enabled)
-the Rerun process + bridge, and stops them all in reverse order.
+the first user if there is none, starts the zenoh link, the fleet watchdog, the copier of
+finished runs and (if enabled) the Rerun process + bridge, and stops them all in reverse
+order.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from backend.link import BenchLink
 from backend.live import LiveHub
 from backend.repos import Repo
 from backend.routers import auth, benches, cycles, health, live, params, runs, ui, vehicles
+from backend.run_copies import RunCopies
 from backend.security import FIRST_USER, bootstrap_first_user, first_login_message
 from backend.settings import Settings, check_bind
 
@@ -62,6 +64,14 @@ def _default_link(settings: Settings) -> BenchLink:
     return link
 
 
+def _copied(fleet: Fleet, bench: str, run_id: str, name: str) -> None:
+    """A file of a run's copy is complete: its KPIs and end, or its events, go to history."""
+    if name == "run.json":
+        fleet.settle_from_copy(bench, run_id)
+    elif name == "events.json":
+        fleet.import_events(bench, run_id)
+
+
 def json_safe(obj: Any) -> Any:
     """``obj`` with non-finite floats as their text ('nan', 'inf'): JSON has no such numbers."""
     if isinstance(obj, float) and not math.isfinite(obj):
@@ -89,6 +99,13 @@ def create_app(settings: Settings, link: BenchLink | None = None,
         hub = LiveHub()
         fleet = Fleet(the_link, repo, hub, settings.bench_stale_s, settings.runs_dir,
                       settings.rpc_timeout_s)
+        copies = RunCopies(the_link, repo, settings.runs_dir,
+                           chunk_bytes=settings.transfer_chunk_bytes,
+                           timeout_s=settings.transfer_timeout_s,
+                           max_bytes_s=settings.transfer_max_bytes_s)
+        copies.on_copied(lambda bench, run_id, name: _copied(fleet, bench, run_id, name))
+        fleet.add_run_end_sink(copies.want)
+        fleet.add_alive_sink(copies.want_bench)
         bridge = None
         if settings.rerun_enabled:
             from backend.rerun_bridge import RerunBridge
@@ -99,6 +116,7 @@ def create_app(settings: Settings, link: BenchLink | None = None,
             fleet.add_status_sink(bridge.on_status)
             fleet.add_event_sink(bridge.on_event)
         svc = Services(settings=settings, repo=repo, link=the_link, fleet=fleet, hub=hub,
+                       copies=copies,
                        cycles=CycleStore(settings.cycles_dir, settings.uploads_dir),
                        limiter=RateLimiter(settings.command_rate_per_s, settings.command_burst),
                        bridge=bridge)
@@ -111,11 +129,13 @@ def create_app(settings: Settings, link: BenchLink | None = None,
         elif svc.first_login_url:
             log.warning("%s", first_login_message(svc.first_login_url))
         app.state.services = svc
+        copies.start()
         fleet.start()
         the_link.start()
         try:
             yield
         finally:
+            copies.stop()
             the_link.stop()
             fleet.stop()
             if bridge is not None:

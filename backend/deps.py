@@ -19,6 +19,7 @@ from backend.fleet import Fleet
 from backend.link import BenchLink
 from backend.live import LiveHub
 from backend.repos import Repo, Role, User
+from backend.run_copies import RunCopies
 from backend.security import LinkSigner, hash_token
 from backend.settings import Settings
 
@@ -56,6 +57,7 @@ class Services:
     link: BenchLink
     fleet: Fleet
     hub: LiveHub
+    copies: RunCopies
     cycles: CycleStore
     limiter: RateLimiter
     bridge: Any  # backend.rerun_bridge.RerunBridge | None (import kept lazy: rerun is heavy)

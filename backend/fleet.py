@@ -5,6 +5,10 @@ events and alarms to the repository and the live hub. A bench is offline when it
 token goes away or its status has been silent for `bench_stale_s` (the worker publishes at
 2 Hz), whichever comes first; its active runs are then marked aborted ("worker lost").
 
+Run results: the worker's files reach `data/runs/<run_id>/` through `backend/run_copies.py`
+(fetched at the run's end and whenever its bench comes alive); `read_results` and the
+terminal state of a run read that copy.
+
 Locks (`backend/locks.py`, persisted in SQLite) protect a run: the end of the run frees its
 bench, whether the backend saw the transition live or finds the run ended after a restart
 (the status of a run the database still holds active). A bench that goes offline keeps an
@@ -101,6 +105,9 @@ class Fleet:
         self._telemetry_sinks: list[TelemetrySink] = []
         self._status_sinks: list[StatusSink] = []
         self._event_sinks: list[StatusSink] = []
+        # (bench, run_id) of a run that reached its end; bench names that came alive
+        self._run_end_sinks: list[Callable[[str, str], None]] = []
+        self._alive_sinks: list[Callable[[str], None]] = []
 
     # lifecycle --------------------------------------------------------------------------
     def start(self) -> None:
@@ -130,6 +137,12 @@ class Fleet:
 
     def add_event_sink(self, sink: StatusSink) -> None:
         self._event_sinks.append(sink)
+
+    def add_run_end_sink(self, sink: Callable[[str, str], None]) -> None:
+        self._run_end_sinks.append(sink)
+
+    def add_alive_sink(self, sink: Callable[[str], None]) -> None:
+        self._alive_sinks.append(sink)
 
     # queries ----------------------------------------------------------------------------
     def views(self) -> list[BenchView]:
@@ -184,6 +197,8 @@ class Fleet:
         if alive:
             self._touch(bench)
             self._fetch_schema(bench)
+            for sink in self._alive_sinks:
+                sink(bench)
         else:
             self._mark_offline(bench, "liveliness token dropped")
 
@@ -312,11 +327,65 @@ class Fleet:
                                 status.get("t_s"))
             if run.status.is_active and not new.is_active:
                 self.locks.clear(bench)  # e.g. the run ended while this backend was down
+            if not new.is_active:
+                for sink in self._run_end_sinks:
+                    sink(bench, str(run_id))
         except Exception:
             log.exception("could not record status of run %s", run_id)
 
+    def settle_from_copy(self, bench: str, run_id: str) -> None:
+        """The copy of the worker's run.json arrived: its KPIs, and its end for a run this
+        backend still holds active or lost with its worker (the backend was away when the run
+        ended, or the worker died and recovered the run's journal)."""
+        run = self.repo.get_run(run_id)
+        final = self._final_state(run_id)
+        if run is None:
+            return
+        results = self.read_results(run_id)
+        lost = run.status is RunStatus.aborted and run.status_reason == WORKER_LOST
+        unexplained = final is not None and run.status is final[0] and not run.status_reason
+        if final is not None and (run.status.is_active or lost or unexplained) and \
+                final != (run.status, run.status_reason):
+            self.repo.update_run(run_id, status=final[0], reason=final[1], results=results)
+            self.repo.add_event(bench, run_id, "state",
+                                f"run {final[0]} (run.json copied from the worker)")
+            if run.status.is_active:
+                self.locks.clear(bench)
+        elif results is not None and run.results != results:
+            self.repo.update_run(run_id, results=results)
+
+    def import_events(self, bench: str, run_id: str) -> int:
+        """The events of the copied events.json that this backend did not receive live (it
+        was away or the link dropped); returns how many were added."""
+        try:
+            data = json.loads((self.runs_dir / run_id / "events.json").read_text())
+            events = data["events"]
+            assert isinstance(events, list)
+        except (OSError, ValueError, KeyError, TypeError, AssertionError) as exc:
+            log.warning("run %s: events.json unreadable: %s", run_id, exc)
+            return 0
+        seen = {(e["kind"], e["message"], e["t_model_s"]) for e in self.repo.run_events(run_id)}
+        seen |= {("alarm", a["message"], a["t_model_s"]) for a in self.repo.run_alarms(run_id)}
+        added = 0
+        for ev in events:
+            if not isinstance(ev, dict):
+                continue
+            kind, text, t_s = str(ev.get("kind") or "info"), str(ev.get("text") or ""), \
+                ev.get("t_s")
+            if (kind, text, t_s) in seen or not isinstance(t_s, (int, float)):
+                continue
+            data_ = ev.get("data") if isinstance(ev.get("data"), dict) else {}
+            if kind == "alarm":
+                self.repo.add_alarm(bench, run_id, str(data_.get("name", "alarm")),
+                                    str(ev.get("severity", "info")), text, float(t_s))
+            else:
+                self.repo.add_event(bench, run_id, kind, text, float(t_s), data_ or None)
+            seen.add((kind, text, t_s))
+            added += 1
+        return added
+
     def read_results(self, run_id: str) -> dict[str, Any] | None:
-        """KPIs from the worker's data/runs/<run_id>/run.json (written when the run ends)."""
+        """KPIs from the copy of the worker's run.json (data/runs/<run_id>/run.json)."""
         path = self.runs_dir / run_id / "run.json"
         try:
             results = json.loads(path.read_text()).get("results")
@@ -350,7 +419,7 @@ class Fleet:
             log.exception("could not abort runs of %s", bench)
 
     def _final_state(self, run_id: str) -> tuple[RunStatus, str | None] | None:
-        """The terminal state the worker wrote into run.json, if it wrote one."""
+        """The terminal state in the copy of the worker's run.json, if it holds one."""
         try:
             data = json.loads((self.runs_dir / run_id / "run.json").read_text())
         except (OSError, ValueError):

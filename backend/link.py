@@ -34,6 +34,11 @@ class BenchLink(Protocol):
 
     def get_schema(self, bench: str, timeout_s: float) -> Any: ...
 
+    def get_manifest(self, bench: str, run_id: str, timeout_s: float) -> Any: ...
+
+    def get_chunk(self, bench: str, run_id: str, name: str, offset: int, length: int,
+                  timeout_s: float) -> Any: ...
+
     def call(
         self, bench: str, method: str, payload: Mapping[str, Any] | None = None,
         timeout_s: float = 2.0, caller: str | None = None,

@@ -203,6 +203,16 @@ class ParamChange(BaseModel):
     reason: str | None = None  # set for an edit the ICE-ECU refused: an entry back to old
 
 
+class FileCopyOut(BaseModel):
+    """The backend's copy of one file of a run (run.json, events.json, recording.mf4)."""
+
+    state: str = Field(description="pending | fetching | complete | failed | absent")
+    size: int | None = None  # bytes, as the worker reported them
+    verified: int | None = None  # bytes copied and checked so far
+    reason: str | None = None  # why not (yet) complete
+    text: str = Field(description="one line for the console, e.g. 'recording: fetching 40 %'")
+
+
 class RunOut(BaseModel):
     id: str
     bench: str
@@ -237,6 +247,9 @@ class RunOut(BaseModel):
     # defaults; empty for runs from before they were recorded.
     params: dict[str, ParamValue] = Field(default_factory=dict)
     params_edited: dict[str, ParamEdited] = Field(default_factory=dict)
+    # The backend's copy of the run's files, fetched from the worker over zenoh once the run
+    # ended; empty while the run is active. `has_recording` is true only for a complete copy.
+    files: dict[str, FileCopyOut] = Field(default_factory=dict)
 
 
 class RunDetail(RunOut):

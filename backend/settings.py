@@ -48,6 +48,11 @@ class Settings(BaseSettings):
     rerun_server_memory_limit: str = "64MiB"
     # Also write each run's live Rerun stream to data/runs/<run_id>/<run_id>.rrd.
     rerun_save_rrd: bool = False
+    # Copies of finished runs from the workers (backend/run_copies.py): bytes per zenoh
+    # query, how long one query may take, and a bandwidth cap for thin links (0: none).
+    transfer_chunk_bytes: int = Field(default=1 << 20, ge=4096, le=4 << 20)
+    transfer_timeout_s: float = Field(default=10.0, gt=0)
+    transfer_max_bytes_s: float = Field(default=0.0, ge=0)
     # Limits
     max_body_bytes: int = Field(default=256 * 1024, gt=0)
     max_upload_bytes: int = Field(default=2 * 1024 * 1024, gt=0)

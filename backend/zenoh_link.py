@@ -1,7 +1,8 @@
 """Backend side of the zenoh contract; the only backend module that imports zenoh.
 
 Boundary: one zenoh session, decoding with ``realtime_worker.contract``, and callbacks. No web,
-no storage: the rest of the backend registers callbacks and calls ``call``/``get_schema``.
+no storage: the rest of the backend registers callbacks and calls ``call``/``get_schema``/
+``get_manifest``/``get_chunk``.
 
 Threads: callbacks run on zenoh's threads, one at a time per subscription but concurrently
 across subscriptions (status vs telemetry vs liveliness). They must be quick and thread-safe
@@ -165,6 +166,20 @@ class ZenohLink:
     def get_schema(self, bench: str, timeout_s: float = 2.0) -> c.Schema:
         """The bench's schema; raises LinkError (no answer) or ContractError (bad answer)."""
         return self._query(c.schema_key(bench), None, timeout_s, c.decode_schema)
+
+    def get_manifest(self, bench: str, run_id: str,
+                     timeout_s: float = 10.0) -> c.RunManifest | c.RpcError:
+        """A finished run's manifest, or the worker's error (e.g. the run is still active);
+        raises LinkError (no answer) or ContractError (bad answer)."""
+        return self._query(c.run_manifest_key(bench, run_id), None, timeout_s,
+                           c.decode_manifest_reply)
+
+    def get_chunk(self, bench: str, run_id: str, name: str, offset: int, length: int,
+                  timeout_s: float = 10.0) -> c.Chunk | c.RpcError:
+        """One chunk of a finished run's file; raises LinkError or ContractError."""
+        return self._query(c.run_file_key(bench, run_id, name),
+                           c.encode_chunk_request(c.ChunkRequest(offset, length)), timeout_s,
+                           c.decode_chunk_reply)
 
     def _query(self, key: str, payload: bytes | None, timeout_s: float,
                decode: Callable[[bytes], T]) -> T:

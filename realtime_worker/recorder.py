@@ -86,12 +86,12 @@ def run_dir_for(runs_root: Path, run_id: str) -> Path:
     return Path(runs_root) / run_id
 
 
-def write_run_json(run_dir: Path, data: Mapping[str, Any]) -> Path:
-    """Writes ``run.json`` atomically (tmp file, fsync, rename, fsync of the directory)."""
+def write_run_json(run_dir: Path, data: Mapping[str, Any], name: str = RUN_JSON_NAME) -> Path:
+    """Writes ``run.json`` (or ``name``) atomically (tmp, fsync, rename, fsync of the dir)."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    final = run_dir / RUN_JSON_NAME
-    tmp = run_dir / f".{RUN_JSON_NAME}.tmp"
+    final = run_dir / name
+    tmp = run_dir / f".{name}.tmp"
     with open(tmp, "w", encoding="utf-8") as f:
         json.dump(data, f, indent=2, sort_keys=True, default=str)
         f.flush()

@@ -5,9 +5,11 @@ the cycle, creating the Simulation, parameter store, limit monitor and recorder;
 loop: closing the journal, MDF4 finalisation and run.json. Errors in a start request raise
 ``ValueError`` with a message naming the problem, before anything was created on disk.
 
-Cycle argument: a built-in name (``nedc``), an absolute CSV path, or either with a slice
-suffix ``@start:end`` in seconds (``wltc_class3b@0:120``): the trace between the two times,
-shifted to start at 0.
+Cycle of a start request: a built-in name (``nedc``), optionally with a slice suffix
+``@start:end`` in seconds (``wltc_class3b@0:120``: the trace between the two times, shifted
+to start at 0), or an uploaded cycle: its name with its CSV text in ``cycle_csv``, checked by
+the worker's own cycle reader (``BadStartRequest`` naming the lines). A path is refused: the
+worker reads no file the backend names. (The offline CLI's ``resolve_cycle`` takes paths.)
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from realtime_worker.config import (
     read_vehicle,
     vehicle_path,
 )
-from realtime_worker.cycles_io import load_cycle
+from realtime_worker.cycles_io import builtin_cycles, load_cycle, load_cycle_csv
 from realtime_worker.ice_setup import FmuLink, build_simulation, check_fmu_realtime, ice_choice
 from realtime_worker.limits import LimitMonitor
 from realtime_worker.loop import Loop, LoopStatsSnapshot, Mode
@@ -51,7 +53,14 @@ from realtime_worker.run_parts import (
 from realtime_worker.supervisor import RunState
 from realtime_worker.transport import PendingCommand
 
+EVENTS_JSON_NAME = "events.json"
+MAX_RUN_EVENTS = 10_000  # events.json keeps a run's first 10,000 events (~2 MB of JSON)
 _SLICE_RE = re.compile(r"^(?P<name>.+)@(?P<a>\d+(\.\d+)?):(?P<b>\d+(\.\d+)?)$")
+
+
+class BadStartRequest(ValueError):
+    """A start request whose content is wrong (e.g. the uploaded cycle's CSV): the caller's
+    error (``bad_request``), not a refusal of the worker's state."""
 _MODES = {c.Pace.REALTIME: Mode.REALTIME, c.Pace.ACCELERATED: Mode.ACCELERATED,
           c.Pace.OFFLINE: Mode.OFFLINE}
 
@@ -113,6 +122,17 @@ class RunCtx:
     # The live edits in force during the run, in model time: {t_s, name, old, new}; an edit
     # the ICE-ECU refused over CAN is undone by an entry back to the old value.
     param_changes: list[dict[str, Any]] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)  # published, for events.json
+    events_dropped: int = 0
+
+    def keep_event(self, ev: c.Event) -> None:
+        """An event published for this run, kept for events.json (the first MAX_RUN_EVENTS)."""
+        if len(self.events) >= MAX_RUN_EVENTS:
+            self.events_dropped += 1
+            return
+        self.events.append({"t_s": ev.t_s, "wall_time_s": ev.wall_time_s,
+                            "kind": ev.kind.value, "severity": ev.severity.value,
+                            "text": ev.text, "data": dict(ev.data)})
 
     def note_param_event(self, t_s: float, data: dict[str, Any]) -> None:
         """A param event of this run (``ParamChange.data()``, or an ICE-ECU answer with
@@ -159,6 +179,9 @@ class RunCtx:
         data = dict(self.meta, state=state.value, reason=self.end_reason, parameters=params,
                     ended_wall_s=time.time(),
                     results=results(summary, snap, self.bench_fuel_kg, extra))
+        # events first: a run.json with a terminal state means every file is complete
+        write_run_json(self.run_dir, {"events": self.events, "dropped": self.events_dropped},
+                       EVENTS_JSON_NAME)
         write_run_json(self.run_dir, data)
         return report
 
@@ -176,6 +199,26 @@ def resolve_cycle(arg: str) -> Cycle:
     grade = None if base.grade_rad is None else [base.grade_at(t) for t in ts]
     return Cycle(f"{base.name}@{a:g}:{b:g}", [t - a for t in ts],
                  [base.speed_at(t) for t in ts], grade)
+
+
+def start_cycle(args: c.StartArgs) -> Cycle:
+    """The cycle of a start request: uploaded content, or a built-in name (with a slice)."""
+    if args.cycle_csv is not None:
+        try:
+            text = args.cycle_csv if "\n" in args.cycle_csv else args.cycle_csv + "\n"
+            return load_cycle_csv(text, name=args.cycle)  # text with a newline: never a path
+        except CycleError as exc:
+            raise BadStartRequest(f"uploaded cycle {args.cycle!r}: "
+                                  f"{str(exc).replace('<text>', 'CSV')}") from None
+    m = _SLICE_RE.match(args.cycle)
+    if (m["name"] if m else args.cycle) not in builtin_cycles():
+        raise BadStartRequest(f"unknown cycle {args.cycle!r}: not a built-in name "
+                              f"({', '.join(builtin_cycles())}); an uploaded cycle travels "
+                              "as its CSV text (cycle_csv)")
+    try:
+        return resolve_cycle(args.cycle)
+    except CycleError as exc:  # a slice outside the cycle
+        raise BadStartRequest(str(exc)) from None
 
 
 _VEHICLES: dict[Path, tuple[float, VehicleParams]] = {}
@@ -211,7 +254,7 @@ def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamS
     try:
         vpath = vehicle_path(args.vehicle)
         vp = cached_vehicle(vpath)
-        cycle = resolve_cycle(args.cycle)
+        cycle = start_cycle(args)
         # ICE model choice (issue 6): the vehicle's ice.model unless the request overrides it
         choice = ice_choice(read_vehicle(vpath),
                             args.ice_model.value if args.ice_model is not None else None,

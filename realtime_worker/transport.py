@@ -12,6 +12,11 @@ copied into preallocated batch buffers). One publisher thread encodes and puts:
   reliable. A full event deque (4096 by default) loses the oldest and counts it
   (``Status.events_lost``); it means the network blocked for seconds.
 
+Results: one queryable on ``hevbench/{bench}/runs/**`` (finished runs: manifest and file
+chunks, ``contract/results.py``) whose queries wait in a bounded channel for the results
+thread, which calls ``results_handler(key, payload) -> reply bytes`` (file reads and digests
+never run on zenoh's threads).
+
 RPC: one queryable per method on ``hevbench/{bench}/rpc/{method}`` plus one on ``rpc/*`` that
 answers unknown methods with an explicit error. Requests are decoded strictly; a bad one gets a
 ``bad_request`` reply and never reaches the handler. ``rpc_handler(request) -> RpcReply`` runs on
@@ -43,6 +48,7 @@ log = logging.getLogger(__name__)
 
 RpcHandler = Callable[[c.RpcRequest], c.RpcReply]
 FaultHandler = Callable[[c.FaultKind], c.RpcReply]
+ResultsHandler = Callable[[str, bytes | None], bytes]
 _METHOD_NAMES = frozenset(m.value for m in c.RpcMethod)
 
 
@@ -67,7 +73,8 @@ class WorkerTransport:
                  schema: c.Schema, *, step_s: float = 0.001, batch_rows: int = 20,
                  decimation: int = 1, telemetry_dtype: str = "<f4", pool_batches: int = 8,
                  status_queue: int = 64, event_queue: int = 4096,
-                 fault_handler: FaultHandler | None = None) -> None:
+                 fault_handler: FaultHandler | None = None,
+                 results_handler: ResultsHandler | None = None) -> None:
         if batch_rows < 1 or decimation < 1 or pool_batches < 2:
             raise ValueError("batch_rows and decimation must be >= 1, pool_batches >= 2")
         if telemetry_dtype not in ("<f4", "<f8"):
@@ -76,6 +83,8 @@ class WorkerTransport:
         self._settings = zenoh_settings
         self._handler = rpc_handler
         self._fault_handler = fault_handler  # test-only rpc/inject_fault (see contract.rpc)
+        self._results_handler = results_handler
+        self._results_thread: threading.Thread | None = None
         self._dt_s = step_s * decimation
         self._decimation = decimation
         self._dtype = np.dtype(telemetry_dtype)
@@ -142,6 +151,13 @@ class WorkerTransport:
         self._decls.append(s.declare_queryable(c.rpc_wildcard(b), self._on_unknown_rpc))
         self._thread = threading.Thread(target=self._run, name=f"zenoh-pub-{b}", daemon=True)
         self._thread.start()
+        if self._results_handler is not None:
+            results = s.declare_queryable(c.runs_wildcard(b), zenoh.handlers.FifoChannel(16))
+            self._decls.append(results)
+            self._results_thread = threading.Thread(
+                target=self._serve_results, args=(results, self._results_handler),
+                name=f"zenoh-results-{b}", daemon=True)
+            self._results_thread.start()
         # Declared last: a backend that sees the bench alive can use all of it at once.
         self._decls.append(s.liveliness().declare_token(c.alive_key(b)))
 
@@ -156,6 +172,8 @@ class WorkerTransport:
         for d in reversed(self._decls):
             d.undeclare()
         self._decls.clear()
+        if self._results_thread is not None:
+            self._results_thread.join(timeout_s)
         self._session.close()
         self._session = None
 
@@ -336,6 +354,22 @@ class WorkerTransport:
                         c.ContractError(f"unknown rpc method {name!r}; known: "
                                         f"{', '.join(m.value for m in c.RpcMethod)}")))))
 
+
+    def _serve_results(self, queryable: Any, handler: ResultsHandler) -> None:
+        """Results thread: one query at a time until the queryable is undeclared."""
+        while not self._stop.is_set():
+            try:
+                query = queryable.recv()
+            except Exception:  # noqa: BLE001 - the channel closes when undeclared
+                return
+            key = str(query.key_expr)
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else None
+                query.reply(key, handler(key, payload))
+            except zenoh.ZError as exc:  # the asker went away; the next query is served
+                log.warning("cannot answer %s: %s", key, exc)
+            finally:
+                query.drop()
 
     def _fault_reply(self, query: zenoh.Query) -> c.RpcReply:
         data = query.payload.to_bytes() if query.payload is not None else b""

@@ -62,6 +62,7 @@ from realtime_worker.params import ParamStore
 from realtime_worker.recorder import recover_all
 from realtime_worker.run_parts import ALL_CHANNELS, param_defs, schema_channels, schema_params
 from realtime_worker.run_setup import RunCtx, mark_recovered, preload_vehicles
+from realtime_worker.runtime.results_server import ResultsServer
 from realtime_worker.supervisor import Command, RunState, Supervisor
 from realtime_worker.transport import CommandMailbox, WorkerTransport
 from realtime_worker.worker_commands import WorkerCommands
@@ -97,7 +98,8 @@ class Worker(WorkerCommands):
             cfg.bench, cfg.zenoh.settings(), self.mailbox, self._schema(),
             step_s=self.dt_s, batch_rows=cfg.telemetry.batch_rows,
             decimation=cfg.telemetry.decimation, pool_batches=cfg.telemetry.pool_batches,
-            fault_handler=self._on_fault_rpc)
+            fault_handler=self._on_fault_rpc,
+            results_handler=ResultsServer(cfg.bench, self.runs_dir, self._active_run_id).answer)
         self.bench = CanBench()
         self.virtual: VirtualBench | None = None
         self.run: RunCtx | None = None
@@ -460,16 +462,27 @@ class Worker(WorkerCommands):
             sev = c.Severity.WARNING
         if kind == "param" and r is not None:
             r.note_param_event(t, data)
-        self.transport.offer_event(c.Event(t, time.time(), _EVENT_KINDS.get(kind, c.EventKind.INFO),
-                                           sev, text, data, self._run_id()))
+        self._publish(c.Event(t, time.time(), _EVENT_KINDS.get(kind, c.EventKind.INFO), sev,
+                              text, data, self._run_id()))
+
+    def _publish(self, ev: c.Event) -> None:
+        """Publish an event; one of the current run is kept for its events.json too."""
+        r = self.run or self._pending_run
+        if r is not None and ev.run_id == r.run_id:
+            r.keep_event(ev)
+        self.transport.offer_event(ev)
+
+    def _active_run_id(self) -> str | None:
+        r = self.run or self._pending_run
+        return r.run_id if r is not None else None
 
     def _drain_param_events(self) -> None:
         while self.store.events:
             self._on_sup_event(self.store.events.popleft())
 
     def _info(self, text: str, sev: c.Severity = c.Severity.INFO) -> None:
-        self.transport.offer_event(c.Event(self._now(), time.time(), c.EventKind.INFO, sev,
-                                           text, {}, self._run_id()))
+        self._publish(c.Event(self._now(), time.time(), c.EventKind.INFO, sev, text, {},
+                              self._run_id()))
 
     def _schema(self) -> c.Schema:
         return c.Schema(schema_channels(), schema_params(self.defs, self.store.values()))

@@ -26,7 +26,7 @@ from realtime_worker import contract as c
 from realtime_worker.bench.interface import InterfaceState
 from realtime_worker.bench.virtual_bench import BenchFaults
 from realtime_worker.run_parts import ECU_NAMES, apply_to_model
-from realtime_worker.run_setup import RunCtx, SetWait, build_run
+from realtime_worker.run_setup import BadStartRequest, RunCtx, SetWait, build_run
 from realtime_worker.supervisor import TRANSITIONS, Command, RunState
 from realtime_worker.transport import PendingCommand
 
@@ -122,7 +122,9 @@ class WorkerCommands:
                                  "and dyno run in real time only")
         try:
             r = build_run(self.cfg, args, self.runs_dir, self.store, self.overrides)
-        except ValueError as exc:  # bad vehicle, cycle, run id: nothing changed
+        except BadStartRequest as exc:  # e.g. the uploaded cycle's CSV: nothing changed
+            return c.reply_error(c.ErrorCode.BAD_REQUEST, f"cannot start: {exc}")
+        except ValueError as exc:  # bad vehicle, run id: nothing changed
             return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: {exc}")
         self.defs = r.defs
         self.store = r.store

@@ -85,14 +85,17 @@ def start_run(bench: BenchName, body: RunStartIn, user: Operator, svc: ServicesD
     require_bench(svc, bench)
     if not (svc.settings.vehicles_dir / f"{body.vehicle}.yaml").is_file():
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"unknown vehicle {body.vehicle!r}")
-    # Built-in cycles go by name; an upload goes by the absolute path of its CSV (worker and
-    # backend share the machine by default; a remote worker needs the file synced).
-    if svc.cycles.is_builtin(cycle):
-        cycle_arg = cycle
-    elif svc.repo.upload(cycle) is not None:
-        cycle_arg = str(svc.cycles.upload_path(cycle).resolve())
-    else:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"unknown cycle {cycle!r}")
+    # Built-in cycles go by name; an upload travels as its CSV text (the worker checks it
+    # with its own cycle reader): the worker reads no file of the backend's.
+    cycle_csv: str | None = None
+    if not svc.cycles.is_builtin(cycle):
+        if svc.repo.upload(cycle) is None:
+            raise HTTPException(status.HTTP_404_NOT_FOUND, f"unknown cycle {cycle!r}")
+        try:
+            cycle_csv = svc.cycles.upload_path(cycle).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise HTTPException(status.HTTP_404_NOT_FOUND,
+                                f"cycle {cycle!r}: its file is unreadable: {exc}") from None
     active = svc.repo.active_runs(bench)
     if active:
         raise HTTPException(status.HTTP_409_CONFLICT,
@@ -112,9 +115,11 @@ def start_run(bench: BenchName, body: RunStartIn, user: Operator, svc: ServicesD
               fmu_path=body.fmu_path, fmu_mapping_path=body.fmu_mapping_path)
     # The row exists before the worker hears of the run, so its first status finds it.
     svc.repo.add_run(run)
-    payload = {"run_id": run_id, "cycle": cycle_arg, "vehicle": body.vehicle,
+    payload = {"run_id": run_id, "cycle": cycle, "vehicle": body.vehicle,
                "ice_source": body.ice_source.value, "pace": body.pace.value,
                "speed_factor": body.speed_factor, **_ice_args(body)}
+    if cycle_csv is not None:
+        payload["cycle_csv"] = cycle_csv
     try:
         started = as_dict(call(svc, bench, "start", payload, caller=user.username))
     except HTTPException:

@@ -1,8 +1,10 @@
 """/api/runs: history with filters and pagination, detail, MDF4 download, CSV export (full rate
 or decimated), decimated traces for plots, delete, replay into Rerun.
 
-Files are served only from `data/runs/<run_id>/`; run ids are checked against a safe alphabet
-and the resolved path must stay inside the runs folder.
+Files are served only from the backend's own copy in `data/runs/<run_id>/` (fetched from the
+worker over zenoh, `backend/run_copies.py`); run ids are checked against a safe alphabet and
+the resolved path must stay inside the runs folder. A recording still being copied is not
+served (404 naming the copy's state).
 """
 
 from __future__ import annotations
@@ -21,8 +23,18 @@ from pydantic import BaseModel
 
 from backend.deps import Operator, Services, ServicesDep, Viewer, checked_name, current_user
 from backend.repos import Run, RunStatus
-from backend.schemas import Message, RunDetail, RunOut, RunPage, TraceOut, TracesOut
+from backend.run_copies import describe, read_transfer
+from backend.schemas import (
+    FileCopyOut,
+    Message,
+    RunDetail,
+    RunOut,
+    RunPage,
+    TraceOut,
+    TracesOut,
+)
 from backend.traces import MAX_POINTS, TraceRequestError, decimate, recording_info
+from realtime_worker.contract import RUN_FILES
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 _export_lock = threading.Lock()
@@ -63,7 +75,27 @@ def run_out(svc: Services, run: Run) -> RunOut:
                   fmu_path=run.fmu_path, fmu_mapping_path=run.fmu_mapping_path,
                   completion_pct=run.completion_pct, partial=run.partial,
                   duration_s=run.duration_s,
-                  params=run.params or {}, params_edited=run.params_edited or {})
+                  params=run.params or {}, params_edited=run.params_edited or {},
+                  files=_files(svc, run))
+
+
+def _files(svc: Services, run: Run) -> dict[str, FileCopyOut]:
+    """The copy's state per file; a file in place without a transfer record (a run from
+    before copies were recorded, same data dir as its worker) counts as complete."""
+    if run.status.is_active:
+        return {}
+    folder = svc.settings.runs_dir / run.id
+    states = read_transfer(folder)
+    out = {}
+    for name in RUN_FILES:
+        st = states.get(name)
+        if st is None:
+            st = ({"state": "complete", "size": (folder / name).stat().st_size}
+                  if (folder / name).is_file() else {"state": "pending"})
+        out[name] = FileCopyOut(state=str(st.get("state")), size=st.get("size"),
+                                verified=st.get("verified"), reason=st.get("reason"),
+                                text=describe(name, st, svc.copies.current == run.id))
+    return out
 
 
 def _reported_ice_model(run: Run) -> str | None:
@@ -110,9 +142,7 @@ def run_detail(run_id: str, _: Viewer, svc: ServicesDep) -> RunDetail:
 @router.get("/{run_id}/recording.mf4", response_class=FileResponse,
             responses={200: {"content": {"application/octet-stream": {}}}})
 def download(run_id: str, _: Viewer, svc: ServicesDep) -> FileResponse:
-    path = _recording(svc, _get(svc, run_id))
-    if not path.is_file():
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"run {run_id} has no recording (yet)")
+    path = _recorded(svc, run_id)
     return FileResponse(path, media_type="application/octet-stream",
                         filename=f"{run_id}.mf4")
 
@@ -137,9 +167,13 @@ def write_csv(mdf_path: Path, out: Path) -> None:
 
 
 def _recorded(svc: Services, run_id: str) -> Path:
-    path = _recording(svc, _get(svc, run_id))
+    run = _get(svc, run_id)
+    path = _recording(svc, run)
     if not path.is_file():
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"run {run_id} has no recording (yet)")
+        files = _files(svc, run)
+        why = files["recording.mf4"].text if files else "the run is still active"
+        raise HTTPException(status.HTTP_404_NOT_FOUND,
+                            f"run {run_id} has no recording here (yet): {why}")
     return path
 
 
@@ -257,9 +291,7 @@ def replay(run_id: str, _: Viewer, svc: ServicesDep) -> ReplayOut:
     """Convert the run's MDF4 to `<run_id>-replay.rrd` (once; again if the MDF4 is newer),
     to open at the returned `rrd_url` in a web viewer of its own."""
     run = _get(svc, run_id)
-    path = _recording(svc, run)
-    if not path.is_file():
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"run {run_id} has no recording")
+    path = _recorded(svc, run_id)
     if svc.bridge is None:
         raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, "rerun bridge not running")
     out = _replay_file(svc, run)

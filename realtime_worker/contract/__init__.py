@@ -11,6 +11,9 @@ Keys (``{bench}`` matches ``[a-z0-9_-]{1,32}``)::
     hevbench/{bench}/events         Event
     hevbench/{bench}/schema         queryable -> Schema
     hevbench/{bench}/rpc/{method}   queryables -> RpcReply
+    hevbench/{bench}/runs/{run_id}/manifest      queryable -> RunManifest (finished runs)
+    hevbench/{bench}/runs/{run_id}/files/{name}  queryable -> Chunk of run.json, events.json,
+                                                 recording.mf4 (``results.py``)
 
 Every payload is a msgpack map with ``"v": 1``. Decoding is strict: malformed msgpack, a wrong
 or missing version, a missing or unknown field, or a wrong type raises ``ContractError`` naming
@@ -23,6 +26,8 @@ from ._codec import VERSION, ContractError, ParamValue
 from .keys import (
     BENCH_RE,
     PREFIX,
+    RUN_FILES,
+    RUN_ID_RE,
     RpcMethod,
     Topic,
     alive_key,
@@ -33,10 +38,15 @@ from .keys import (
     raw_rpc_key,
     rpc_key,
     rpc_wildcard,
+    run_file_key,
+    run_manifest_key,
+    run_query_from_key,
+    runs_wildcard,
     schema_key,
     status_key,
     telemetry_key,
     validate_bench,
+    validate_run_id,
     wildcard,
 )
 from .payloads import (
@@ -63,8 +73,24 @@ from .payloads import (
     param_value_problem,
     schema_hash,
 )
+from .results import (
+    CHUNK_BYTES,
+    MAX_CHUNK_BYTES,
+    Chunk,
+    ChunkRequest,
+    RunFile,
+    RunManifest,
+    decode_chunk_reply,
+    decode_chunk_request,
+    decode_manifest_reply,
+    encode_chunk_reply,
+    encode_chunk_request,
+    encode_manifest_reply,
+    results_error,
+)
 from .rpc import (
     FAULT_METHOD,
+    MAX_CYCLE_CSV_BYTES,
     MAX_RPC_BYTES,
     ErrorCode,
     FaultKind,
@@ -93,6 +119,27 @@ from .rpc import (
 
 __all__ = [
     "BENCH_RE",
+    "CHUNK_BYTES",
+    "Chunk",
+    "ChunkRequest",
+    "MAX_CHUNK_BYTES",
+    "MAX_CYCLE_CSV_BYTES",
+    "RUN_FILES",
+    "RUN_ID_RE",
+    "RunFile",
+    "RunManifest",
+    "decode_chunk_reply",
+    "decode_chunk_request",
+    "decode_manifest_reply",
+    "encode_chunk_reply",
+    "encode_chunk_request",
+    "encode_manifest_reply",
+    "results_error",
+    "run_file_key",
+    "run_manifest_key",
+    "run_query_from_key",
+    "runs_wildcard",
+    "validate_run_id",
     "ChannelDef",
     "ContractError",
     "ErrorCode",

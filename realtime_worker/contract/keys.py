@@ -10,6 +10,10 @@ from ._codec import ContractError
 
 PREFIX: Final = "hevbench"
 BENCH_RE: Final = re.compile(r"[a-z0-9_-]{1,32}")
+# A run id is one key chunk and one folder name: letters, digits, '_', '-', '.'
+RUN_ID_RE: Final = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
+# The files of a finished run the worker serves (``runs/{run_id}/files/{name}``)
+RUN_FILES: Final = ("run.json", "events.json", "recording.mf4")
 
 
 class Topic(StrEnum):
@@ -35,6 +39,12 @@ def validate_bench(bench: str) -> str:
     if not isinstance(bench, str) or BENCH_RE.fullmatch(bench) is None:
         raise ContractError(f"bench name {bench!r} must match {BENCH_RE.pattern}")
     return bench
+
+
+def validate_run_id(run_id: str) -> str:
+    if not isinstance(run_id, str) or RUN_ID_RE.fullmatch(run_id) is None:
+        raise ContractError(f"run id {run_id!r} must match {RUN_ID_RE.pattern}")
+    return run_id
 
 
 def _key(bench: str, topic: Topic) -> str:
@@ -107,3 +117,34 @@ def method_from_key(key: str) -> tuple[str, str]:
     return validate_bench(parts[1]), parts[3]
 
 
+
+
+def run_manifest_key(bench: str, run_id: str) -> str:
+    """Queryable of a finished run's manifest (state, files with size and sha256)."""
+    return f"{PREFIX}/{validate_bench(bench)}/runs/{validate_run_id(run_id)}/manifest"
+
+
+def run_file_key(bench: str, run_id: str, name: str) -> str:
+    """Queryable of one file of a finished run, answered one chunk per query."""
+    if name not in RUN_FILES:
+        raise ContractError(f"run file {name!r} is not one of {', '.join(RUN_FILES)}")
+    return f"{PREFIX}/{validate_bench(bench)}/runs/{validate_run_id(run_id)}/files/{name}"
+
+
+def runs_wildcard(bench: str) -> str:
+    """Every run key of one bench: the worker's results queryable."""
+    return f"{PREFIX}/{validate_bench(bench)}/runs/**"
+
+
+def run_query_from_key(key: str) -> tuple[str, str, str | None]:
+    """(bench, run id, file name or None for the manifest) of a run key."""
+    parts = str(key).split("/")
+    if len(parts) == 5 and parts[0] == PREFIX and parts[2] == "runs" and \
+            parts[4] == "manifest":
+        return validate_bench(parts[1]), validate_run_id(parts[3]), None
+    if len(parts) == 6 and parts[0] == PREFIX and parts[2] == "runs" and parts[4] == "files":
+        if parts[5] not in RUN_FILES:
+            raise ContractError(f"run file {parts[5]!r} is not one of {', '.join(RUN_FILES)}")
+        return validate_bench(parts[1]), validate_run_id(parts[3]), parts[5]
+    raise ContractError(f"key {key!r} is not {PREFIX}/<bench>/runs/<run_id>/manifest or "
+                        f".../files/<name>")

@@ -11,6 +11,8 @@ from ._codec import VERSION, ContractError, ParamValue, Reader, pack, param_valu
 from .keys import RpcMethod, parse_method
 
 MAX_RPC_BYTES: Final = 64 * 1024  # a request is a few hundred bytes; refuse anything absurd
+# An uploaded cycle travels in its start request as CSV text (a 24 h cycle at 1 Hz is ~1.5 MB)
+MAX_CYCLE_CSV_BYTES: Final = 4 * 1024 * 1024
 
 
 class IceSource(StrEnum):
@@ -64,9 +66,13 @@ class StartArgs:
     fmu_mapping_path: str | None = None
     start_temp_c: float | None = None  # cold-start soak temperature
     hot_start: bool | None = None
+    # An uploaded cycle's CSV text (``cycle`` is then its name); None: ``cycle`` is built in.
+    # The worker parses it with its own cycle reader; no path to a file crosses the wire.
+    cycle_csv: str | None = None
 
 
-_START_OPTIONAL = ("ice_model", "fmu_path", "fmu_mapping_path", "start_temp_c", "hot_start")
+_START_OPTIONAL = ("ice_model", "fmu_path", "fmu_mapping_path", "start_temp_c", "hot_start",
+                   "cycle_csv")
 
 
 @dataclass(frozen=True, slots=True)
@@ -141,7 +147,11 @@ def _args_for(method: RpcMethod, args: dict[str, Any]) -> RpcArgs:
                 start_temp_c=r.float_("start_temp_c", -40.0, 120.0)
                 if r.has("start_temp_c") else None,
                 hot_start=r.bool_("hot_start") if r.has("hot_start") else None,
+                cycle_csv=r.str_("cycle_csv", True) if r.has("cycle_csv") else None,
             )
+            if out.cycle_csv is not None and len(out.cycle_csv.encode()) > MAX_CYCLE_CSV_BYTES:
+                raise ContractError(f"rpc start args.cycle_csv: more than {MAX_CYCLE_CSV_BYTES} "
+                                    "bytes")
         case RpcMethod.STOP | RpcMethod.ABORT:
             out = StopArgs(reason=r.str_("reason") if r.has("reason") else "")
         case RpcMethod.GET_PARAMS:
@@ -173,8 +183,9 @@ def decode_request(method: RpcMethod | str, data: bytes | None) -> RpcRequest:
     m = parse_method(method)
     if data is None or len(data) == 0:
         return RpcRequest(m, _args_for(m, {}))
-    if len(data) > MAX_RPC_BYTES:
-        raise ContractError(f"rpc request: {len(data)} bytes exceeds {MAX_RPC_BYTES}")
+    limit = MAX_RPC_BYTES + (MAX_CYCLE_CSV_BYTES if m is RpcMethod.START else 0)
+    if len(data) > limit:
+        raise ContractError(f"rpc request: {len(data)} bytes exceeds {limit}")
     r = unpack("rpc request", data)
     req = RpcRequest(m, _args_for(m, r.map_("args")),
                      r.str_("caller", True) if r.has("caller") else None)

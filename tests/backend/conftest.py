@@ -77,23 +77,28 @@ class Backend:
             [sys.executable, "-m", "tests.backend.worker_double", "--bench", bench,
              "--connect", f"tcp/127.0.0.1:{self.zenoh_port}",
              "--listen", f"tcp/127.0.0.1:{free_port()}",
-             "--data-dir", str(self.settings.data_dir), "--cycle-s", str(cycle_s),
+             "--data-dir", str(self.worker_data_dir(bench)), "--cycle-s", str(cycle_s),
              "--speed", str(speed), "--max-s", str(max_s)], env=env, cwd=REPO)
         self.procs.append(proc)
         wait_for(lambda: self.bench(bench).get("alive"), 15.0, f"bench {bench} alive")
         return proc
 
+    def worker_data_dir(self, bench: str) -> Path:
+        """A worker's own data dir, apart from the backend's: its runs reach the backend
+        over zenoh only (``backend/run_copies.py``)."""
+        return Path(self.settings.data_dir).parent / f"worker-{bench}-data"
+
     def start_real_worker(self, max_s: float = 120.0,
                           realtime: bool = False) -> subprocess.Popen[bytes]:
-        """The real worker on the virtual bench: its YAML with random loopback ports, the
-        backend's data dir and no SCHED_FIFO/affinity/mlockall (shared 2-core machine), unless
+        """The real worker on the virtual bench: its YAML with random loopback ports, a data
+        dir of its own and no SCHED_FIFO/affinity/mlockall (shared 2-core machine), unless
         `realtime` (benchmarks: the YAML's own SCHED_FIFO + CPU affinity, as deployed).
         `max_s` bounds its lifetime, so it stops by itself whatever happens to the test."""
         cfg = yaml.safe_load((REPO / "configs/benches/virtual.yaml").read_text())
         cfg["link"]["channel"] = f"be-{os.getpid()}-{self.zenoh_port}-{len(self.procs)}"
         cfg["zenoh"] = {"connect": [f"tcp/127.0.0.1:{self.zenoh_port}"],
                         "listen": [f"tcp/127.0.0.1:{free_port()}"]}
-        cfg["data_dir"] = str(self.settings.data_dir)
+        cfg["data_dir"] = str(self.worker_data_dir(REAL_BENCH))
         if not realtime:
             cfg["loop"]["realtime"] = {"cpu_affinity": None, "sched_fifo": False,
                                        "lock_memory": False}

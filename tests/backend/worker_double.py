@@ -7,7 +7,8 @@ What it does (enough for the backend, not a model): liveliness token; schema que
 channels and parameters; rpc queryables with a small run-state table (refusals say why);
 while running it advances model time at 1 kHz x --speed and publishes telemetry batches
 (50 Hz), status (2 Hz + on change) and events; at the end of the cycle (--cycle-s of model
-time) it writes data/runs/<run_id>/recording.mf4 (asammdf) and run.json with KPIs.
+time) it writes data/runs/<run_id>/recording.mf4 (asammdf) and run.json with KPIs, in its own
+data dir, and serves them over zenoh with the real worker's ``ResultsServer``.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import zenoh
 
 from realtime_worker import contract as c
 from realtime_worker.contract.rpc import reply_error, reply_ok
+from realtime_worker.runtime.results_server import ResultsServer
 from realtime_worker.zenoh_config import ZenohSettings, build_config
 
 CHANNELS = (
@@ -89,6 +91,12 @@ class WorkerDouble:
         self.pub_evt = self.session.declare_publisher(c.events_key(bench))
         self.q_schema = self.session.declare_queryable(c.schema_key(bench), self._on_schema)
         self.q_rpc = self.session.declare_queryable(c.rpc_wildcard(bench), self._on_rpc)
+        # finished runs served as the real worker does (the backend keeps its own copy)
+        results = ResultsServer(bench, data_dir / "runs", lambda: self.run_id if self.state in (
+            c.RunState.RUNNING, c.RunState.PAUSED) else None)
+        self.q_runs = self.session.declare_queryable(
+            c.runs_wildcard(bench), lambda q: q.reply(q.key_expr, results.answer(
+                str(q.key_expr), q.payload.to_bytes() if q.payload is not None else None)))
         self.token = self.session.liveliness().declare_token(c.alive_key(bench))
 
     # zenoh handlers ---------------------------------------------------------------------
@@ -195,7 +203,8 @@ class WorkerDouble:
         mdf.close()
         results = {"distance_m": float(np.sum(values[:, 1]) * 1e-3),
                    "soc_end": float(values[-1, 2]), "fuel_g": 12.5}
-        (folder / "run.json").write_text(json.dumps({"run_id": self.run_id,
+        (folder / "run.json").write_text(json.dumps({"run_id": self.run_id, "state": "finished",
+                                                     "reason": "end of cycle",
                                                      "results": results}))
 
     def _loop(self, max_s: float) -> None:

@@ -44,6 +44,15 @@ def write_cycle(path: Path, duration_s: int = 24) -> Path:
     return path
 
 
+def cycle_args(cycle: str | Path) -> dict[str, str]:
+    """Start args for a cycle: a CSV file travels as its content (the worker reads no path),
+    a built-in goes by name."""
+    path = Path(cycle)
+    if path.suffix == ".csv" and path.is_file():
+        return {"cycle": path.stem, "cycle_csv": path.read_text()}
+    return {"cycle": str(cycle)}
+
+
 class Collector:
     """Everything the link receives, for deadline waits from the test thread."""
 
@@ -152,7 +161,7 @@ class Rig:
                                   timeout_s=5.0)
 
     def start_run(self, cycle: str, **kw: Any) -> str:
-        args = {"cycle": cycle, "vehicle": VEHICLE, "pace": "accelerated",
+        args = {**cycle_args(cycle), "vehicle": VEHICLE, "pace": "accelerated",
                 "speed_factor": 4.0, **kw}
         rep = self.call("start", args)
         assert rep.ok, rep.error

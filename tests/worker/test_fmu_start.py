@@ -19,7 +19,7 @@ from tests.thermal.test_fmu_ice import (  # noqa: E402
     GOOD,
     LHV_J_KG,
 )
-from tests.worker.conftest import Rig  # noqa: E402
+from tests.worker.conftest import Rig, cycle_args  # noqa: E402
 from tests.worker.test_run import DONE, check_recording, run_json  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
@@ -66,7 +66,7 @@ def test_wrong_fmu_mapping_refused_by_the_start_rpc(rig: Rig, cycle_csv: Path, t
                                                     tmp_path: Path) -> None:
     bad = _mapping(tmp_path, {**GOOD, "inputs": {**GOOD["inputs"], "speed_rad_s": "n_eng"}},
                    "bad.yaml")
-    rep = rig.call("start", {"cycle": str(cycle_csv), "vehicle": VEHICLE,
+    rep = rig.call("start", {**cycle_args(cycle_csv), "vehicle": VEHICLE,
                              "ice_model": "fmu", "fmu_path": str(toy_fmu),
                              "fmu_mapping_path": str(bad)}, timeout_s=20.0)
     assert not rep.ok and rep.error is not None
@@ -80,7 +80,7 @@ def test_realtime_pace_probes_the_fmu_and_runs(rig: Rig, cycle_csv: Path, toy_fm
     toy's ~0.1 ms is inside the 400 us budget; the refusal itself is tested in
     tests/thermal/test_fmu_ice.py with a zero budget) and the run goes through."""
     m = _mapping(tmp_path, GOOD)
-    rep = rig.call("start", {"cycle": str(cycle_csv), "vehicle": VEHICLE, "pace": "realtime",
+    rep = rig.call("start", {**cycle_args(cycle_csv), "vehicle": VEHICLE, "pace": "realtime",
                              "ice_model": "fmu", "fmu_path": str(toy_fmu),
                              "fmu_mapping_path": str(m)}, timeout_s=20.0)
     assert rep.ok, rep.error

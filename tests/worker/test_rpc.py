@@ -13,7 +13,7 @@ from asammdf import MDF
 
 from realtime_worker import contract as c
 from realtime_worker.bench_config import load_bench_config
-from tests.worker.conftest import ROOT, Rig, wait_until, write_cycle
+from tests.worker.conftest import ROOT, Rig, cycle_args, wait_until, write_cycle
 
 pytestmark = pytest.mark.timeout(300)
 DONE = (c.RunState.FINISHED, c.RunState.ABORTED, c.RunState.FAULT)
@@ -30,9 +30,10 @@ def r(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
         rig.close()
 
 
-def refused(rep: c.RpcReply, *words: str) -> None:
+def refused(rep: c.RpcReply, *words: str,
+            code: c.ErrorCode = c.ErrorCode.REFUSED) -> None:
     assert not rep.ok and rep.error is not None, rep
-    assert rep.error.code is c.ErrorCode.REFUSED, rep.error
+    assert rep.error.code is code, rep.error
     for w in words:
         assert w in rep.error.message, (w, rep.error.message)
 
@@ -58,18 +59,25 @@ def test_unknown_method_and_wrong_types(r: Rig) -> None:
 
 
 def test_start_refusals_name_the_problem(r: Rig, tmp_path: Path) -> None:
+    bad = c.ErrorCode.BAD_REQUEST  # the request's content is wrong, not the worker's state
     cases = [
-        ({"cycle": "nedc", "vehicle": "no_such_car"}, "unknown vehicle"),
-        ({"cycle": "nedc", "vehicle": "../etc/passwd"}, "vehicle"),
-        ({"cycle": "no_such_cycle", "vehicle": "golf_gte_p2"}, "unknown cycle"),
-        ({"cycle": "nedc@100:5000", "vehicle": "golf_gte_p2"}, "slice"),
-        ({"cycle": "nedc", "vehicle": "golf_gte_p2", "run_id": "../escape"}, "run id"),
+        ({"cycle": "nedc", "vehicle": "no_such_car"}, "unknown vehicle", c.ErrorCode.REFUSED),
+        ({"cycle": "nedc", "vehicle": "../etc/passwd"}, "vehicle", c.ErrorCode.REFUSED),
+        ({"cycle": "no_such_cycle", "vehicle": "golf_gte_p2"}, "unknown cycle", bad),
+        ({"cycle": "nedc@100:5000", "vehicle": "golf_gte_p2"}, "slice", bad),
+        ({"cycle": "nedc", "vehicle": "golf_gte_p2", "run_id": "../escape"}, "run id",
+         c.ErrorCode.REFUSED),
+        # a path is not a cycle: uploaded cycles travel as their content
+        ({"cycle": str(ROOT / "cycles" / "nedc.csv"), "vehicle": "golf_gte_p2"},
+         "travels as its CSV text", bad),
     ]
     bad_csv = tmp_path / "bad.csv"
     bad_csv.write_text("time_s,speed_kmh\n0,0\n1,-5\n")
-    cases.append(({"cycle": str(bad_csv), "vehicle": "golf_gte_p2"}, "negative"))
-    for args, words in cases:
-        refused(r.call("start", args), "cannot start", words)
+    cases.append(({**cycle_args(bad_csv), "vehicle": "golf_gte_p2"},
+                  "uploaded cycle 'bad': cycle file CSV refused:\n  CSV line 3: speed_kmh is "
+                  "negative", bad))
+    for args, words, code in cases:
+        refused(r.call("start", args), "cannot start", words, code=code)
     assert r.col.last_status().state is c.RunState.IDLE  # type: ignore[union-attr]
     assert not list((r.data_dir / "runs").glob("*escape*"))
 

@@ -228,7 +228,8 @@ export async function render(root, ctx) {
       h("td", { class: "files" }, r.has_recording ? [
         h("a", { href: `/api/runs/${r.id}/recording.mf4`, download: `${r.id}.mf4` }, "MDF4"), " ",
         h("a", { href: `/api/runs/${r.id}/export.csv`, download: `${r.id}.csv`, title: "every recorded row (1 kHz)" }, "CSV"), " ",
-        h("a", { href: `/api/runs/${r.id}/export.csv?rate_hz=10`, download: `${r.id}-10hz.csv`, title: "the mean of each 0.1 s: opens in spreadsheets" }, "CSV 10 Hz")] : "—"),
+        h("a", { href: `/api/runs/${r.id}/export.csv?rate_hz=10`, download: `${r.id}-10hz.csv`, title: "the mean of each 0.1 s: opens in spreadsheets" }, "CSV 10 Hz")]
+        : ((r.files || {})["recording.mf4"] ? h("small", { class: "why run-copy" }, r.files["recording.mf4"].text) : "—")),
       h("td", {}, h("button", { type: "button", disabled: !r.has_recording, title: r.has_recording ? "" : "no recording", onclick: () => replay(r) }, "Open in viewer")));
   }
 

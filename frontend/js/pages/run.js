@@ -101,7 +101,10 @@ export async function render(root, ctx) {
       h("a", { href: `/api/runs/${enc}/recording.mf4`, download: `${run.id}.mf4` }, "MDF4"), " · ",
       h("a", { href: `/api/runs/${enc}/export.csv`, download: `${run.id}.csv`, title: "every recorded row (1 kHz)" }, "CSV (all rows)"), " · ",
       h("a", { href: `/api/runs/${enc}/export.csv?rate_hz=10`, download: `${run.id}-10hz.csv`, title: "the mean of each 0.1 s" }, "CSV 10 Hz"))
-    : h("p", { class: "hint" }, "No recording (yet).");
+    : h("p", { class: "hint", id: "run-files" }, (run.files || {})["recording.mf4"] ? run.files["recording.mf4"].text : "No recording (yet): the run is still active.");
+  // the backend's copy of the run's files (fetched from the worker once the run ended)
+  const copies = Object.values(run.files || {}).filter((f) => f.state !== "complete");
+  const copyNote = copies.length ? h("ul", { class: "hint", id: "run-copies" }, copies.map((f) => h("li", {}, f.text))) : null;
 
   const keys = kpiKeys(r);
   const kpiRows = keys.map((k) => {
@@ -136,7 +139,7 @@ export async function render(root, ctx) {
     why ? h("p", { class: "status-reason" }, why) : null,
     run.partial ? h("p", { class: "warn-note", role: "note" }, `This run ${completionText(run)}: its KPIs cover only the part driven.`) : null,
     h("div", { class: "detail-grid" },
-      h("section", { class: "card" }, h("h2", {}, "Run"), facts, files),
+      h("section", { class: "card" }, h("h2", {}, "Run"), facts, files, copyNote),
       h("section", { class: "card", id: "run-kpis" }, h("h2", {}, "KPIs ", partialBadge(run)),
         headline.length ? h("dl", { class: "kv compact headline" }, headline.map(([k, v, note]) => [h("dt", {}, k),
           h("dd", { title: note || "" }, v)])) : h("p", { class: "empty" }, "No results (yet)."),
