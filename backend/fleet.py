@@ -374,7 +374,8 @@ class Fleet:
                 ev.get("t_s")
             if (kind, text, t_s) in seen or not isinstance(t_s, (int, float)):
                 continue
-            data_ = ev.get("data") if isinstance(ev.get("data"), dict) else {}
+            raw = ev.get("data")
+            data_: dict[str, Any] = raw if isinstance(raw, dict) else {}
             if kind == "alarm":
                 self.repo.add_alarm(bench, run_id, str(data_.get("name", "alarm")),
                                     str(ev.get("severity", "info")), text, float(t_s))

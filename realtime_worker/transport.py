@@ -13,9 +13,9 @@ copied into preallocated batch buffers). One publisher thread encodes and puts:
   (``Status.events_lost``); it means the network blocked for seconds.
 
 Results: one queryable on ``hevbench/{bench}/runs/**`` (finished runs: manifest and file
-chunks, ``contract/results.py``) whose queries wait in a bounded channel for the results
-thread, which calls ``results_handler(key, payload) -> reply bytes`` (file reads and digests
-never run on zenoh's threads).
+chunks, ``contract/results.py``) whose queries wait in a bounded queue (16; beyond: a
+``refused`` "busy" reply) for the results thread, which calls ``results_handler(key, payload)
+-> reply bytes`` (file reads and digests never run on zenoh's threads).
 
 RPC: one queryable per method on ``hevbench/{bench}/rpc/{method}`` plus one on ``rpc/*`` that
 answers unknown methods with an explicit error. Requests are decoded strictly; a bad one gets a
@@ -85,6 +85,7 @@ class WorkerTransport:
         self._fault_handler = fault_handler  # test-only rpc/inject_fault (see contract.rpc)
         self._results_handler = results_handler
         self._results_thread: threading.Thread | None = None
+        self._results_q: queue.Queue[zenoh.Query] = queue.Queue(16)
         self._dt_s = step_s * decimation
         self._decimation = decimation
         self._dtype = np.dtype(telemetry_dtype)
@@ -152,12 +153,11 @@ class WorkerTransport:
         self._thread = threading.Thread(target=self._run, name=f"zenoh-pub-{b}", daemon=True)
         self._thread.start()
         if self._results_handler is not None:
-            results = s.declare_queryable(c.runs_wildcard(b), zenoh.handlers.FifoChannel(16))
-            self._decls.append(results)
             self._results_thread = threading.Thread(
-                target=self._serve_results, args=(results, self._results_handler),
+                target=self._serve_results, args=(self._results_handler,),
                 name=f"zenoh-results-{b}", daemon=True)
             self._results_thread.start()
+            self._decls.append(s.declare_queryable(c.runs_wildcard(b), self._on_results))
         # Declared last: a backend that sees the bench alive can use all of it at once.
         self._decls.append(s.liveliness().declare_token(c.alive_key(b)))
 
@@ -355,13 +355,22 @@ class WorkerTransport:
                                         f"{', '.join(m.value for m in c.RpcMethod)}")))))
 
 
-    def _serve_results(self, queryable: Any, handler: ResultsHandler) -> None:
-        """Results thread: one query at a time until the queryable is undeclared."""
+    def _on_results(self, query: zenoh.Query) -> None:
+        """Zenoh thread: hand the query to the results thread, or say it is busy."""
+        try:
+            self._results_q.put_nowait(query)
+        except queue.Full:
+            query.reply(str(query.key_expr), c.results_error(
+                c.ErrorCode.REFUSED, f"bench {self.bench} busy: "
+                f"{self._results_q.maxsize} results queries waiting; ask again"))
+
+    def _serve_results(self, handler: ResultsHandler) -> None:
+        """Results thread: one query at a time until the transport closes."""
         while not self._stop.is_set():
             try:
-                query = queryable.recv()
-            except Exception:  # noqa: BLE001 - the channel closes when undeclared
-                return
+                query = self._results_q.get(timeout=0.1)
+            except queue.Empty:
+                continue
             key = str(query.key_expr)
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else None

@@ -20,8 +20,9 @@ supervisor's sequence sets ``sim.safe_stop`` (pedal 0, EM torque 0, clutches ope
 the model keeps stepping and recording while the vehicle brakes), ramps the dyno down at
 ``safety.dyno_ramp_rad_s2``, flushes the recorder and marks the run; then the bench is
 handed to its own safe stop (``deactivate``) and the recording is finalised to MDF4.
-Files (recording.mf4, run.json with results) are written before the terminal state is
-published, so whoever sees ``finished``/``aborted`` finds them.
+Files (recording.mf4, events.json, run.json with results) are written before the terminal
+state is published, so whoever sees ``finished``/``aborted`` finds them; the backend copies
+them over zenoh (``runtime/results_server.py`` answers on the transport's results thread).
 """
 
 from __future__ import annotations

@@ -129,24 +129,29 @@ def test_uploaded_cycle_run_copied_over_zenoh_and_resumed(tmp_path: Path) -> Non
             assert "uploaded cycle 'bad'" in rep.error.message
             assert "line 3: speed_kmh is negative" in rep.error.message
 
-            csv_text = short_cycle_csv(6)
-            b.upload_cycle("short6", csv_text)
+            csv_text = short_cycle_csv(8)
+            b.upload_cycle("short8", csv_text)
             r = client.post(f"/api/benches/{B}/runs", headers=b.operator,
-                            json={"cycle": "short6", "vehicle": "golf_gte_p2",
-                                  "pace": "accelerated", "speed_factor": 4.0})
+                            json={"cycle": "short8", "vehicle": "golf_gte_p2",
+                                  "pace": "accelerated", "speed_factor": 2.0})
             assert r.status_code == 201, r.text
             run_id = r.json()["id"]
             # the worker runs the content it was sent, under the upload's name
             wait_for(lambda: b.bench(B).get("status", {}).get("run_id") == run_id, 20.0,
                      "run started")
-            assert b.bench(B)["status"]["cycle"] == "short6"
-            run = wait_for(lambda: (d := client.get(f"/api/runs/{run_id}",
-                                                    headers=b.viewer).json())
-                           ["status"] == "finished" and d["has_recording"] and d, 90.0,
-                           "run finished and copied")
+            assert b.bench(B)["status"]["cycle"] == "short8"
+            try:
+                run = wait_for(lambda: (d := client.get(f"/api/runs/{run_id}",
+                                                        headers=b.viewer).json())
+                               ["status"] == "finished" and d["has_recording"] and d, 90.0,
+                               "run finished and copied")
+            except AssertionError:
+                detail = client.get(f"/api/runs/{run_id}", headers=b.viewer).json()
+                raise AssertionError(f"{detail}\n{worker.log.read_text(errors='replace')}"
+                                     ) from None
             assert list(worker.data_dir.iterdir()) == []  # still nothing on our side
             worker_mf4 = worker.read(f"runs/{run_id}/recording.mf4")
-            assert json.loads(worker.read(f"runs/{run_id}/run.json"))["cycle"] == "short6"
+            assert json.loads(worker.read(f"runs/{run_id}/run.json"))["cycle"] == "short8"
 
             # History and KPIs from the backend's copy of run.json
             page = client.get("/api/runs", headers=b.viewer, params={"bench": B}).json()
