@@ -178,7 +178,8 @@ def test_a_clean_finish_leaves_the_verified_recording_only(tmp_path: Path,
         _run(w, cycle_csv, "clean", pace="offline")
         assert w._shown.value == "finished", w.last_run.end_reason
     run_dir = tmp_path / "data/runs/clean"
-    assert sorted(p.name for p in run_dir.iterdir()) == ["recording.mf4", "run.json"]
+    assert sorted(p.name for p in run_dir.iterdir()) == ["events.json", "recording.mf4",
+                                                         "run.json"]
     rec = json.loads((run_dir / "run.json").read_text())["results"]["recording"]
     assert rec["journal_kept"] == "" and rec["rows"] == 24_000
     with MDF(run_dir / "recording.mf4") as mdf:
