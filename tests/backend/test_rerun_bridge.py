@@ -53,8 +53,9 @@ def test_bridge_logs_telemetry_in_order_and_replays(tmp_path: Path) -> None:
             b.start_worker(cycle_s=1.0)
             run_id = client.post("/api/benches/b1/runs", headers=b.operator,
                                  json={"cycle": "nedc"}).json()["id"]
-            wait_for(lambda: client.get(f"/api/runs/{run_id}", headers=b.viewer).json()
-                     ["status"] == "finished", 10.0, "finished")
+            wait_for(lambda: (d := client.get(f"/api/runs/{run_id}", headers=b.viewer)
+                              .json())["status"] == "finished" and d["has_recording"], 10.0,
+                     "finished and copied from the worker")
             assert client.get(f"/api/runs/{run_id}/replay.rrd",
                               headers=b.viewer).status_code == 404  # not converted yet
             r = client.post(f"/api/runs/{run_id}/replay", headers=b.viewer)
