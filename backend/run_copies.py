@@ -91,13 +91,13 @@ def describe(name: str, st: dict[str, Any], fetching: bool = True) -> str:
     says 'fetching'; it is shown as interrupted)."""
     label = LABELS.get(name, name)
     state, reason = st.get("state"), st.get("reason") or "not fetched yet"
+    size = st.get("size") or 0
+    pct = 100.0 * (st.get("verified") or 0) / size if size else 0.0
     if state == "fetching" and not fetching:
-        state, reason = "pending", f"interrupted at {st.get('verified') or 0} bytes"
+        state, reason = "pending", f"interrupted at {pct:.0f} % of {_size(size)}"
     if state == "complete":
         return f"{label}: copied ({_size(st.get('size'))})"
     if state == "fetching":
-        size = st.get("size") or 0
-        pct = 100.0 * (st.get("verified") or 0) / size if size else 0.0
         return f"{label}: fetching {pct:.0f} % of {_size(size)}"
     if state == "absent":
         return f"{label}: not on the worker: {reason}"

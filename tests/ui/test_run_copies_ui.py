@@ -41,7 +41,9 @@ def test_history_and_run_page_show_the_copy_state(page: Any, stack: Stack) -> No
                                  "recording.mf4": {**done, "size": 79 * MB}}, now)
     _run(stack, "cell9-fetching", {"run.json": done, "events.json": done, "recording.mf4": {
         "state": "fetching", "size": 79 * MB, "verified": 32 * MB}}, now - 10)
-    _run(stack, "cell9-waiting", {"run.json": done, "events.json": done, "recording.mf4": {
+    _run(stack, "cell9-waiting", {"run.json": done, "events.json": {
+        "state": "absent", "reason": "no events.json: the run ended without the worker "
+                                     "writing its events"}, "recording.mf4": {
         "state": "failed", "size": 79 * MB, "verified": 12 * MB,
         "reason": "interrupted at 12000000 of 79000000 bytes: worker cell9 not reached"}},
          now - 20)
@@ -58,11 +60,13 @@ def test_history_and_run_page_show_the_copy_state(page: Any, stack: Stack) -> No
     # nothing fetches it now: a 'fetching' record left behind shows as interrupted
     fetching = page.locator("tr", has_text="cell9-fetching")
     expect(fetching.locator(".run-copy")).to_have_text(
-        "recording: on the worker, not fetched: interrupted at 32000000 bytes")
+        "recording: on the worker, not fetched: interrupted at 41 % of 79.0 MB")
     SHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SHOTS / "i13-noshare-history.png"), full_page=True)
     shot(page, "history-copies")
     page.goto(f"{stack.url}/#/runs/cell9-waiting")
     expect(page.locator("#run-files")).to_contain_text("recording: on the worker, not fetched")
-    expect(page.locator("#run-copies li")).to_have_count(1)
+    expect(page.locator("#run-copies li")).to_have_text([  # the other files not copied
+        "events: not on the worker: no events.json: the run ended without the worker writing "
+        "its events"])
     page.screenshot(path=str(SHOTS / "i13-noshare-run.png"), full_page=True)

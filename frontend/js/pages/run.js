@@ -102,8 +102,8 @@ export async function render(root, ctx) {
       h("a", { href: `/api/runs/${enc}/export.csv`, download: `${run.id}.csv`, title: "every recorded row (1 kHz)" }, "CSV (all rows)"), " · ",
       h("a", { href: `/api/runs/${enc}/export.csv?rate_hz=10`, download: `${run.id}-10hz.csv`, title: "the mean of each 0.1 s" }, "CSV 10 Hz"))
     : h("p", { class: "hint", id: "run-files" }, (run.files || {})["recording.mf4"] ? run.files["recording.mf4"].text : "No recording (yet): the run is still active.");
-  // the backend's copy of the run's files (fetched from the worker once the run ended)
-  const copies = Object.values(run.files || {}).filter((f) => f.state !== "complete");
+  // the backend's copy of the other files (fetched from the worker once the run ended)
+  const copies = Object.entries(run.files || {}).filter(([n, f]) => n !== "recording.mf4" && f.state !== "complete").map(([, f]) => f);
   const copyNote = copies.length ? h("ul", { class: "hint", id: "run-copies" }, copies.map((f) => h("li", {}, f.text))) : null;
 
   const keys = kpiKeys(r);
