@@ -11,6 +11,9 @@ Keys (``{bench}`` matches ``[a-z0-9_-]{1,32}``)::
     hevbench/{bench}/events         Event
     hevbench/{bench}/schema         queryable -> Schema
     hevbench/{bench}/rpc/{method}   queryables -> RpcReply
+    hevbench/{bench}/runs/{run_id}/manifest      queryable -> RunManifest (finished runs)
+    hevbench/{bench}/runs/{run_id}/files/{name}  queryable -> Chunk of run.json, events.json,
+                                                 recording.mf4 (``results.py``)
 
 Every payload is a msgpack map with ``"v": 1``. Decoding is strict: malformed msgpack, a wrong
 or missing version, a missing or unknown field, or a wrong type raises ``ContractError`` naming
@@ -20,9 +23,10 @@ and every batch carries the schema hash (see ``benchmarks/telemetry_encoding.py`
 """
 
 from ._codec import VERSION, ContractError, ParamValue
-from .ids import BENCH_RE, RUN_ID_RE, new_run_id, validate_bench
+from .ids import BENCH_RE, RUN_ID_RE, new_run_id, validate_bench, validate_run_id
 from .keys import (
     PREFIX,
+    RUN_FILES,
     RpcMethod,
     Topic,
     alive_key,
@@ -33,6 +37,10 @@ from .keys import (
     raw_rpc_key,
     rpc_key,
     rpc_wildcard,
+    run_file_key,
+    run_manifest_key,
+    run_query_from_key,
+    runs_wildcard,
     schema_key,
     status_key,
     telemetry_key,
@@ -62,8 +70,24 @@ from .payloads import (
     param_value_problem,
     schema_hash,
 )
+from .results import (
+    CHUNK_BYTES,
+    MAX_CHUNK_BYTES,
+    Chunk,
+    ChunkRequest,
+    RunFile,
+    RunManifest,
+    decode_chunk_reply,
+    decode_chunk_request,
+    decode_manifest_reply,
+    encode_chunk_reply,
+    encode_chunk_request,
+    encode_manifest_reply,
+    results_error,
+)
 from .rpc import (
     FAULT_METHOD,
+    MAX_CYCLE_CSV_BYTES,
     MAX_RPC_BYTES,
     ErrorCode,
     FaultKind,
@@ -92,6 +116,27 @@ from .rpc import (
 
 __all__ = [
     "BENCH_RE",
+    "CHUNK_BYTES",
+    "Chunk",
+    "ChunkRequest",
+    "MAX_CHUNK_BYTES",
+    "MAX_CYCLE_CSV_BYTES",
+    "RUN_FILES",
+    "RUN_ID_RE",
+    "RunFile",
+    "RunManifest",
+    "decode_chunk_reply",
+    "decode_chunk_request",
+    "decode_manifest_reply",
+    "encode_chunk_reply",
+    "encode_chunk_request",
+    "encode_manifest_reply",
+    "results_error",
+    "run_file_key",
+    "run_manifest_key",
+    "run_query_from_key",
+    "runs_wildcard",
+    "validate_run_id",
     "ChannelDef",
     "ContractError",
     "ErrorCode",
@@ -118,7 +163,6 @@ __all__ = [
     "RpcReply",
     "RpcRequest",
     "RunState",
-    "RUN_ID_RE",
     "Schema",
     "SetParamsArgs",
     "Severity",

@@ -25,6 +25,12 @@ def validate_bench(bench: str) -> str:
     return bench
 
 
+def validate_run_id(run_id: str) -> str:
+    if not isinstance(run_id, str) or RUN_ID_RE.fullmatch(run_id) is None:
+        raise ContractError(f"run id {run_id!r} must match {RUN_ID_RE.pattern}")
+    return run_id
+
+
 def new_run_id(bench: str, now_s: float | None = None) -> str:
     """A fresh run id for ``bench``, sortable by its start time (``now_s``: UTC epoch s)."""
     stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now_s))

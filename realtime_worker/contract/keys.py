@@ -7,9 +7,11 @@ from enum import StrEnum
 from typing import Final
 
 from ._codec import ContractError
-from .ids import validate_bench
+from .ids import validate_bench, validate_run_id
 
 PREFIX: Final = "hevbench"
+# The files of a finished run the worker serves (``runs/{run_id}/files/{name}``)
+RUN_FILES: Final = ("run.json", "events.json", "recording.mf4")
 
 
 class Topic(StrEnum):
@@ -101,3 +103,34 @@ def method_from_key(key: str) -> tuple[str, str]:
     return validate_bench(parts[1]), parts[3]
 
 
+
+
+def run_manifest_key(bench: str, run_id: str) -> str:
+    """Queryable of a finished run's manifest (state, files with size and sha256)."""
+    return f"{PREFIX}/{validate_bench(bench)}/runs/{validate_run_id(run_id)}/manifest"
+
+
+def run_file_key(bench: str, run_id: str, name: str) -> str:
+    """Queryable of one file of a finished run, answered one chunk per query."""
+    if name not in RUN_FILES:
+        raise ContractError(f"run file {name!r} is not one of {', '.join(RUN_FILES)}")
+    return f"{PREFIX}/{validate_bench(bench)}/runs/{validate_run_id(run_id)}/files/{name}"
+
+
+def runs_wildcard(bench: str) -> str:
+    """Every run key of one bench: the worker's results queryable."""
+    return f"{PREFIX}/{validate_bench(bench)}/runs/**"
+
+
+def run_query_from_key(key: str) -> tuple[str, str, str | None]:
+    """(bench, run id, file name or None for the manifest) of a run key."""
+    parts = str(key).split("/")
+    if len(parts) == 5 and parts[0] == PREFIX and parts[2] == "runs" and \
+            parts[4] == "manifest":
+        return validate_bench(parts[1]), validate_run_id(parts[3]), None
+    if len(parts) == 6 and parts[0] == PREFIX and parts[2] == "runs" and parts[4] == "files":
+        if parts[5] not in RUN_FILES:
+            raise ContractError(f"run file {parts[5]!r} is not one of {', '.join(RUN_FILES)}")
+        return validate_bench(parts[1]), validate_run_id(parts[3]), parts[5]
+    raise ContractError(f"key {key!r} is not {PREFIX}/<bench>/runs/<run_id>/manifest or "
+                        f".../files/<name>")

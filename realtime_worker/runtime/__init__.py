@@ -7,7 +7,8 @@
 - ``loop``: the paced step loop; ``limits``: limit monitoring; ``param_store``: live
   parameter edits; ``transport``: the zenoh side (telemetry, status, rpc mailbox).
 - ``recorder``: the crash-safe journal; ``mdf_export``: journal -> verified MDF4, recovery.
-- ``bench_config``: the bench file (``configs/benches/*.yaml``).
+- ``bench_config``: the bench file (``configs/benches/*.yaml``); ``results_server``: the
+  finished runs' files served to the backend over zenoh (chunked, sha256).
 
 May import every layer below it (``bench``, ``setup``, ``io``, ``model``, ``contract``);
 never ``offline`` (import-linter, pyproject.toml).

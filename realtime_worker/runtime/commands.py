@@ -28,6 +28,7 @@ from realtime_worker.runtime.run_context import RunCtx
 from realtime_worker.runtime.run_resources import build_run
 from realtime_worker.runtime.supervisor import TRANSITIONS, Command
 from realtime_worker.runtime.transport import PendingCommand
+from realtime_worker.setup.run_inputs import BadStartRequest
 
 if TYPE_CHECKING:
     from collections import deque
@@ -191,7 +192,9 @@ class WorkerCommands:
                                  "and dyno run in real time only")
         try:
             r = build_run(self.cfg, args, self.runs_dir, self.edits.store, self.edits.overrides)
-        except ValueError as exc:  # bad vehicle, cycle, run id: nothing changed
+        except BadStartRequest as exc:  # e.g. the uploaded cycle's CSV: nothing changed
+            return c.reply_error(c.ErrorCode.BAD_REQUEST, f"cannot start: {exc}")
+        except ValueError as exc:  # bad vehicle, run id: nothing changed
             return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: {exc}")
         self._faults.append(c.FaultKind.CLEAR)
         self._apply_faults()

@@ -36,6 +36,9 @@ from realtime_worker.runtime.transport import PendingCommand
 PACE_WARN_SHARE = 0.9
 
 
+EVENTS_JSON_NAME = "events.json"
+MAX_RUN_EVENTS = 10_000  # events.json keeps a run's first 10,000 events (~2 MB of JSON)
+
 @dataclass(frozen=True, slots=True)
 class RunInfo:
     """The start request and what the worker decided from it; ``meta`` goes into run.json."""
@@ -179,7 +182,18 @@ class RunCtx:
     res: RunResources
     progress: RunProgress
     mem: StepMemory = field(default_factory=StepMemory)
+    events: list[dict[str, Any]] = field(default_factory=list)  # published, for events.json
+    events_dropped: int = 0
 
     @property
     def run_id(self) -> str:
         return self.info.run_id
+
+    def keep_event(self, ev: c.Event) -> None:
+        """An event published for this run, kept for events.json (the first MAX_RUN_EVENTS)."""
+        if len(self.events) >= MAX_RUN_EVENTS:
+            self.events_dropped += 1
+            return
+        self.events.append({"t_s": ev.t_s, "wall_time_s": ev.wall_time_s,
+                            "kind": ev.kind.value, "severity": ev.severity.value,
+                            "text": ev.text, "data": dict(ev.data)})

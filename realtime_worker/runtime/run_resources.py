@@ -5,7 +5,9 @@ the cycle, creating the Simulation, parameter store, limit monitor and recorder;
 loop: closing the journal, MDF4 finalisation and run.json. Errors in a start request raise
 ``ValueError`` with a message naming the problem, before anything was created on disk.
 
-The vehicle and the cycle of a start request are resolved by ``setup.run_inputs``.
+The vehicle and the cycle of a start request are resolved by ``setup.run_inputs``: a
+built-in cycle name (with an optional ``@start:end`` slice) or an uploaded cycle's CSV text
+(``cycle_csv``), checked by the worker's own cycle reader; a path is refused.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from realtime_worker.runtime.mdf_export import FinaliseReport
 from realtime_worker.runtime.param_store import Ack, ParamStore
 from realtime_worker.runtime.recorder import Recorder, run_dir_for, write_run_json
 from realtime_worker.runtime.run_context import (
+    EVENTS_JSON_NAME,
     RunCtx,
     RunInfo,
     RunParams,
@@ -48,7 +51,7 @@ from realtime_worker.runtime.run_tables import (
     results,
 )
 from realtime_worker.setup.build import build_simulation, check_fmu_realtime, ice_choice
-from realtime_worker.setup.run_inputs import cached_vehicle, resolve_cycle
+from realtime_worker.setup.run_inputs import cached_vehicle, start_cycle
 
 
 def finish_run(r: RunCtx, snap: LoopStatsSnapshot, wall_s: float, params: dict[str, Any],
@@ -73,6 +76,9 @@ def finish_run(r: RunCtx, snap: LoopStatsSnapshot, wall_s: float, params: dict[s
     data = dict(info.meta, state=state.value, reason=end_reason, parameters=params,
                 ended_wall_s=time.time(),
                 results=results(summary, snap, r.mem.bench_fuel_kg, extra))
+    # events first: a run.json with a terminal state means every file is complete
+    write_run_json(info.run_dir, {"events": r.events, "dropped": r.events_dropped},
+                   EVENTS_JSON_NAME)
     write_run_json(info.run_dir, data)
     return report
 
@@ -84,7 +90,7 @@ def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamS
     try:
         vpath = vehicle_path(args.vehicle)
         vp = cached_vehicle(vpath)
-        cycle = resolve_cycle(args.cycle)
+        cycle = start_cycle(args)
         # ICE model choice (issue 6): the vehicle's ice.model unless the request overrides it
         choice = ice_choice(read_vehicle(vpath),
                             args.ice_model.value if args.ice_model is not None else None,

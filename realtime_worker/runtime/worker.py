@@ -24,8 +24,9 @@ supervisor's sequence sets ``sim.safe_stop`` (pedal 0, EM torque 0, clutches ope
 the model keeps stepping and recording while the vehicle brakes), ramps the dyno down at
 ``safety.dyno_ramp_rad_s2``, flushes the recorder and marks the run; then the bench is
 handed to its own safe stop (``deactivate``) and the recording is finalised to MDF4.
-Files (recording.mf4, run.json with results) are written before the terminal state is
-published, so whoever sees ``finished``/``aborted`` finds them.
+Files (recording.mf4, events.json, run.json with results) are written before the terminal
+state is published, so whoever sees ``finished``/``aborted`` finds them; the backend copies
+them over zenoh (``runtime/results_server.py`` answers on the transport's results thread).
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ from realtime_worker.runtime.loop import (
 )
 from realtime_worker.runtime.mdf_export import recover_all
 from realtime_worker.runtime.param_edits import ParamEdits
+from realtime_worker.runtime.results_server import ResultsServer
 from realtime_worker.runtime.run_context import RunCtx
 from realtime_worker.runtime.run_resources import finish_run, mark_recovered
 from realtime_worker.runtime.run_tables import ALL_CHANNELS, param_defs, schema_channels
@@ -103,7 +105,8 @@ class Worker(WorkerCommands):
             cfg.bench, cfg.zenoh.settings(), self.mailbox, self._schema(),
             step_s=self.dt_s, batch_rows=cfg.telemetry.batch_rows,
             decimation=cfg.telemetry.decimation, pool_batches=cfg.telemetry.pool_batches,
-            fault_handler=self._on_fault_rpc)
+            fault_handler=self._on_fault_rpc,
+            results_handler=ResultsServer(cfg.bench, self.runs_dir, self._active_run_id).answer)
         self.virtual: VirtualBench | None = None
         self.run: RunCtx | None = None
         self.last_run: RunCtx | None = None
@@ -506,12 +509,23 @@ class Worker(WorkerCommands):
             sev = c.Severity.WARNING
         if kind == "param" and r is not None:
             r.params.note_event(t, data)
-        self.transport.offer_event(c.Event(t, time.time(), _EVENT_KINDS.get(kind, c.EventKind.INFO),
-                                           sev, text, data, self._run_id()))
+        self._publish(c.Event(t, time.time(), _EVENT_KINDS.get(kind, c.EventKind.INFO), sev,
+                              text, data, self._run_id()))
+
+    def _publish(self, ev: c.Event) -> None:
+        """Publish an event; one of the current run is kept for its events.json too."""
+        r = self.run or self._pending_run
+        if r is not None and ev.run_id == r.run_id:
+            r.keep_event(ev)
+        self.transport.offer_event(ev)
+
+    def _active_run_id(self) -> str | None:
+        r = self.run or self._pending_run
+        return r.run_id if r is not None else None
 
     def _info(self, text: str, sev: c.Severity = c.Severity.INFO) -> None:
-        self.transport.offer_event(c.Event(self._now(), time.time(), c.EventKind.INFO, sev,
-                                           text, {}, self._run_id()))
+        self._publish(c.Event(self._now(), time.time(), c.EventKind.INFO, sev, text, {},
+                              self._run_id()))
 
     def _schema(self) -> c.Schema:
         return c.Schema(schema_channels(), self.edits.schema())
