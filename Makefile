@@ -40,6 +40,7 @@ test: $(STAMP) ui-deps
 lint: $(STAMP)
 	$(BIN)/ruff check realtime_worker backend tests benchmarks tools
 	$(BIN)/mypy
+	$(BIN)/lint-imports --no-cache
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/model_step.py
