@@ -17,6 +17,10 @@ or missing version, a missing or unknown field, or a wrong type raises ``Contrac
 the payload and the field. Telemetry values travel as raw little-endian float32 (default) or
 float64 arrays, row-major (n_samples x n_channels); channel names travel once, in the Schema,
 and every batch carries the schema hash (see ``benchmarks/telemetry_encoding.py`` for why).
+
+Beside the messages: ``ids`` (the bench-name rule and the run-id format), ``ecu_params`` (the
+ICE-ECU parameters the worker publishes and the virtual bench's ECU enforces) and ``units``
+(unit factors), each the one definition for worker, bench and backend.
 """
 
 from ._codec import VERSION, ContractError, ParamValue
