@@ -19,6 +19,35 @@ def unpack(b: bytes) -> dict:  # type: ignore[type-arg]
     return msgpack.unpackb(b, raw=False)  # type: ignore[no-any-return]
 
 
+# ---------------------------------------------------------------- ids
+
+
+def test_run_ids_are_made_and_checked_by_one_rule() -> None:
+    run_id = c.new_run_id("bench_1", now_s=0.0)
+    assert run_id.startswith("bench_1-19700101T000000-") and len(run_id) == 30
+    assert c.RUN_ID_RE.fullmatch(run_id)
+    assert c.new_run_id("b1") != c.new_run_id("b1")  # random tail
+    longest = c.new_run_id("b" * 32)
+    assert c.RUN_ID_RE.fullmatch(longest) and len(longest) <= 64  # the backend's name rule
+    with pytest.raises(c.ContractError, match="bench name"):
+        c.new_run_id("Bad Bench")
+    for bad in ("", "-x", "a/b", "a" * 129, "run\n"):
+        assert c.RUN_ID_RE.fullmatch(bad) is None, bad
+
+
+def test_the_ecu_parameter_specs_are_the_workers_and_the_virtual_ecus() -> None:
+    from realtime_worker.bench.virtual_plant import Ecu
+    from realtime_worker.contract.ecu_params import ECU_PARAMS, EcuParam
+    from realtime_worker.runtime.run_tables import ECU_NAMES
+
+    assert set(ECU_PARAMS) == {p.value for p in EcuParam}
+    assert {spec.param for spec in ECU_PARAMS.values()} == set(EcuParam)
+    assert ECU_NAMES == {spec.name: spec.param for spec in ECU_PARAMS.values()}
+    assert all(s.name.startswith("ice_ecu_") and s.unit and s.description
+               and s.minimum <= s.default <= s.maximum for s in ECU_PARAMS.values())
+    assert Ecu().values == {pid: spec.default for pid, spec in ECU_PARAMS.items()}
+
+
 # ---------------------------------------------------------------- keys
 
 
