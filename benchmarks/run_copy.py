@@ -39,6 +39,8 @@ rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 print("READY", rss0, flush=True)
 sys.stdin.readline()
 print("RSS", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, flush=True)
+q.undeclare()
+s.close()
 """
 
 
@@ -91,8 +93,11 @@ def main() -> int:
         child.stdin.write("\n")
         child.stdin.flush()
         worker_rss1 = int(child.stdout.readline().split()[1])
-        child.wait(timeout=30)
         link.stop()
+        try:
+            child.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            child.kill()
         state = json.loads((Path(tmp) / "backend/runs/bench-run/transfer.json").read_text())
         assert state["files"]["recording.mf4"]["state"] == "complete", state
         print(f"recording {a.mb:g} MB, chunks of {a.chunk_kib} KiB over loopback zenoh")
