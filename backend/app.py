@@ -31,7 +31,18 @@ from backend.limits import BodyLimit
 from backend.link import BenchLink
 from backend.live import LiveHub
 from backend.repos import Repo
-from backend.routers import auth, benches, cycles, health, live, params, runs, ui, vehicles
+from backend.routers import (
+    auth,
+    benches,
+    cycles,
+    health,
+    live,
+    params,
+    runs,
+    runspec,
+    ui,
+    vehicles,
+)
 from backend.security import FIRST_USER, bootstrap_first_user, first_login_message
 from backend.settings import Settings, check_bind
 
@@ -146,7 +157,7 @@ def create_app(settings: Settings, link: BenchLink | None = None,
 
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes,
                        upload_bytes=settings.max_upload_bytes, upload_paths=("/api/cycles",))
-    for module in (health, auth, benches, params, cycles, vehicles, runs, live, ui):
+    for module in (health, auth, benches, params, cycles, vehicles, runs, runspec, live, ui):
         app.include_router(module.router)
     # The operator console (plain static files, no build step) at /, after the API routes.
     if FRONTEND_DIR.is_dir():

@@ -119,6 +119,28 @@ MIGRATIONS: tuple[str, ...] = (
     """
     ALTER TABLE users ADD COLUMN disabled_at REAL;
     """,
+    # 6: what a run is, as one JSON document: the RunSpec (realtime_worker/contract/runspec.py)
+    # with null and default values left out, made from the columns that held it; a hot_start
+    # of 0 was "not asked for" (null), the speed factor of an accelerated run is in its results
+    """
+    ALTER TABLE runs ADD COLUMN spec_json TEXT;
+    UPDATE runs SET spec_json = json_patch(
+        json_object('cycle', cycle, 'vehicle', vehicle, 'ice_source', ice_source, 'pace', pace),
+        json_object('ice_model', ice_model, 'start_temp_c', start_temp_c,
+                    'hot_start', CASE WHEN hot_start THEN json('true') END,
+                    'fmu_path', fmu_path, 'fmu_mapping_path', fmu_mapping_path,
+                    'speed_factor', CASE WHEN pace = 'accelerated'
+                                    THEN json_extract(results_json, '$.speed_factor') END));
+    ALTER TABLE runs DROP COLUMN cycle;
+    ALTER TABLE runs DROP COLUMN vehicle;
+    ALTER TABLE runs DROP COLUMN ice_source;
+    ALTER TABLE runs DROP COLUMN pace;
+    ALTER TABLE runs DROP COLUMN ice_model;
+    ALTER TABLE runs DROP COLUMN start_temp_c;
+    ALTER TABLE runs DROP COLUMN hot_start;
+    ALTER TABLE runs DROP COLUMN fmu_path;
+    ALTER TABLE runs DROP COLUMN fmu_mapping_path;
+    """,
 )
 
 

@@ -13,6 +13,7 @@ from enum import StrEnum
 from typing import Any
 
 from backend.db import Database
+from realtime_worker.contract.runspec import RunSpec
 
 
 class Role(StrEnum):
@@ -63,10 +64,7 @@ class LastAdminError(Exception):
 class Run:
     id: str
     bench: str
-    cycle: str
-    vehicle: str
-    ice_source: str
-    pace: str
+    spec: RunSpec  # what the run is, as requested
     status: RunStatus
     status_reason: str | None
     started_by: str | None
@@ -74,16 +72,19 @@ class Run:
     ended_at: float | None
     results: dict[str, Any] | None
     recording_path: str | None
-    # The simulated ICE as requested at start (None = the vehicle config's choice)
-    ice_model: str | None = None
-    start_temp_c: float | None = None  # cold-start soak temperature
-    hot_start: bool = False
-    fmu_path: str | None = None  # worker-side paths (ice_model fmu)
-    fmu_mapping_path: str | None = None
     # The parameter values the run started with, and those differing from the vehicle's
     # defaults ({name: {value, default}}); None for runs from before they were recorded.
     params: dict[str, Any] | None = None
     params_edited: dict[str, Any] | None = None
+
+    @property
+    def ice_model(self) -> str | None:
+        """The simulated ICE: as requested, else the worker's word in its results (the
+        vehicle's own); None until known."""
+        if self.spec.ice_model is not None:
+            return self.spec.ice_model.value
+        value = (self.results or {}).get("ice_model")
+        return value if isinstance(value, str) else None
 
     @property
     def completion_pct(self) -> float | None:
@@ -127,17 +128,22 @@ def _json_or_none(text: str | None) -> Any:
     return json.loads(text) if text else None
 
 
+def _spec(text: str) -> RunSpec:
+    data = json.loads(text)
+    try:
+        return RunSpec.model_validate(data)
+    except ValueError:  # a spec stored under other rules: shown as it was stored
+        return RunSpec.model_construct(**data)
+
+
 def _run(row: Any) -> Run:
     return Run(
-        id=row["id"], bench=row["bench"], cycle=row["cycle"], vehicle=row["vehicle"],
-        ice_source=row["ice_source"], pace=row["pace"], status=RunStatus(row["status"]),
+        id=row["id"], bench=row["bench"], spec=_spec(row["spec_json"]),
+        status=RunStatus(row["status"]),
         status_reason=row["status_reason"], started_by=row["started_by"],
         started_at=row["started_at"], ended_at=row["ended_at"],
         results=json.loads(row["results_json"]) if row["results_json"] else None,
         recording_path=row["recording_path"],
-        ice_model=row["ice_model"], start_temp_c=row["start_temp_c"],
-        hot_start=bool(row["hot_start"]), fmu_path=row["fmu_path"],
-        fmu_mapping_path=row["fmu_mapping_path"],
         params=_json_or_none(row["params_json"]),
         params_edited=_json_or_none(row["params_edited_json"]),
     )
@@ -253,15 +259,12 @@ class Repo:
     # runs -----------------------------------------------------------------------------------
     def add_run(self, run: Run) -> None:
         self.db.connect().execute(
-            "INSERT INTO runs (id, bench, cycle, vehicle, ice_source, pace, status, "
-            "status_reason, started_by, started_at, ended_at, results_json, recording_path, "
-            "ice_model, start_temp_c, hot_start, fmu_path, fmu_mapping_path) "
-            "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
-            (run.id, run.bench, run.cycle, run.vehicle, run.ice_source, run.pace,
-             run.status.value, run.status_reason, run.started_by, run.started_at,
-             run.ended_at, json.dumps(run.results) if run.results is not None else None,
-             run.recording_path, run.ice_model, run.start_temp_c, int(run.hot_start),
-             run.fmu_path, run.fmu_mapping_path))
+            "INSERT INTO runs (id, bench, spec_json, status, status_reason, started_by, "
+            "started_at, ended_at, results_json, recording_path) VALUES (?,?,?,?,?,?,?,?,?,?)",
+            (run.id, run.bench, json.dumps(run.spec.stored()), run.status.value,
+             run.status_reason, run.started_by, run.started_at, run.ended_at,
+             json.dumps(run.results) if run.results is not None else None,
+             run.recording_path))
 
     def get_run(self, run_id: str) -> Run | None:
         row = self.db.connect().execute("SELECT * FROM runs WHERE id = ?", (run_id,)).fetchone()
@@ -311,10 +314,14 @@ class Repo:
                   limit: int, offset: int) -> tuple[int, list[Run]]:
         where: list[str] = []
         args: list[Any] = []
-        for column, value in (("bench", bench), ("status", status), ("cycle", cycle)):
+        for column, value in (("bench", bench), ("status", status)):
             if value is not None:
                 where.append(f"{column} = ?")
                 args.append(value)
+        if cycle is not None:  # the cycle, whole or a slice of it
+            where.append("(json_extract(spec_json, '$.cycle') = ? OR substr(json_extract("
+                         "spec_json, '$.cycle'), 1, length(?) + 1) = ? || '@')")
+            args += [cycle, cycle, cycle]
         clause = f"WHERE {' AND '.join(where)}" if where else ""
         conn = self.db.connect()
         total = int(conn.execute(f"SELECT COUNT(*) FROM runs {clause}", args).fetchone()[0])

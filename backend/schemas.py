@@ -5,12 +5,12 @@ Boundary: data shapes only.
 
 from __future__ import annotations
 
-from enum import StrEnum
 from typing import Annotated, Any, Self
 
 from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, model_validator
 
 from backend.repos import Role, RunStatus
+from realtime_worker.contract.runspec import RunSpec
 
 
 class Strict(BaseModel):
@@ -105,84 +105,6 @@ class BenchOut(BaseModel):
     lock_expires_at: float | None = None  # Unix time; None: until released / run end
 
 
-class IceSource(StrEnum):
-    """As in the zenoh contract (`realtime_worker.contract.IceSource`)."""
-
-    simulated = "simulated"
-    bench = "bench"
-
-
-class Pace(StrEnum):
-    """As in the zenoh contract (`realtime_worker.contract.Pace`)."""
-
-    realtime = "realtime"
-    accelerated = "accelerated"
-    offline = "offline"
-
-
-class IceModel(StrEnum):
-    """As in the zenoh contract (`realtime_worker.contract.IceModel`): the simulated ICE."""
-
-    map = "map"
-    thermal = "thermal"
-    fmu = "fmu"
-
-
-# The worker's bounds of a cold-start soak temperature (realtime_worker/contract/rpc.py)
-StartTempC = Annotated[FiniteFloat, Field(ge=-40.0, le=120.0)]
-WorkerPath = Annotated[str, Field(min_length=1, max_length=1024)]
-
-
-class RunStartIn(Strict):
-    cycle: str = Field(min_length=1, max_length=64)
-    vehicle: str = Field(default="golf_gte_p2", min_length=1, max_length=64,
-                         description="a configs/vehicles/<name>.yaml")
-    ice_source: IceSource = IceSource.simulated
-    pace: Pace = Pace.realtime
-    speed_factor: float = Field(1.0, ge=1e-3, le=1e4, description="only for pace=accelerated")
-    # The simulated ICE (issue 6). None everywhere: the vehicle config's `ice` choice.
-    ice_model: IceModel | None = Field(
-        None, description="simulated ICE model; null = the vehicle config's own")
-    start_temp_c: StartTempC | None = Field(
-        None, description="cold start: soak temperature of the whole engine in degC "
-        "(-40..120); null = the vehicle config's (else the ambient)")
-    hot_start: bool = Field(False, description="start warmed up; excludes start_temp_c")
-    fmu_path: WorkerPath | None = Field(
-        None, description="ice_model=fmu only: the FMU, a path on the WORKER's machine")
-    fmu_mapping_path: WorkerPath | None = Field(
-        None, description="ice_model=fmu only: its mapping YAML, a path on the worker's machine")
-
-    @model_validator(mode="after")
-    def _ice_combination(self) -> Self:
-        """Combinations the worker would refuse or silently ignore, named field by field."""
-        if self.hot_start and self.start_temp_c is not None:
-            raise ValueError("hot_start and start_temp_c exclude each other: a hot start "
-                             "begins warmed up, a start temperature is a cold soak")
-        paths = [n for n in ("fmu_path", "fmu_mapping_path") if getattr(self, n) is not None]
-        if paths and self.ice_model is not IceModel.fmu:
-            raise ValueError(f"{' and '.join(paths)} {_verb(paths)} only with ice_model=fmu "
-                             f"(got ice_model={_name(self.ice_model)})")
-        start = [n for n, given in (("start_temp_c", self.start_temp_c is not None),
-                                    ("hot_start", self.hot_start)) if given]
-        if self.ice_source is IceSource.bench:
-            given = (["ice_model"] if self.ice_model is not None else []) + start
-            if given:
-                raise ValueError(f"{' and '.join(given)} {_verb(given)} only to the simulated "
-                                 "ICE; ice_source=bench runs the real engine")
-        if start and self.ice_model in (IceModel.map, IceModel.fmu):
-            raise ValueError(f"{' and '.join(start)} {_verb(start)} only to the thermal ICE model "
-                             f"(got ice_model={self.ice_model.value})")
-        return self
-
-
-def _verb(fields: list[str]) -> str:
-    return "apply" if len(fields) > 1 else "applies"
-
-
-def _name(model: IceModel | None) -> str:
-    return "null (the vehicle's own)" if model is None else model.value
-
-
 ParamValue = float | int | bool | str
 
 
@@ -206,6 +128,8 @@ class ParamChange(BaseModel):
 class RunOut(BaseModel):
     id: str
     bench: str
+    spec: RunSpec  # what the run is, as requested
+    # spec.cycle, spec.vehicle, spec.ice_source and spec.pace, for lists and filters
     cycle: str
     vehicle: str
     ice_source: str
@@ -220,10 +144,6 @@ class RunOut(BaseModel):
     # The simulated ICE: the model requested at start, else the one the worker reports in
     # its results (the vehicle's own); null until known (and for runs before this field).
     ice_model: str | None = None
-    start_temp_c: float | None = None  # the requested cold-start soak, degC
-    hot_start: bool = False
-    fmu_path: str | None = None  # worker-side paths (ice_model=fmu)
-    fmu_mapping_path: str | None = None
     # How much of the cycle the run drove, in model time (model time reached / cycle
     # duration * 100); null while running and for runs from before it was recorded.
     completion_pct: float | None = None

@@ -1,34 +1,110 @@
-"""Command line: ``python -m realtime_worker simulate ...`` (offline) and ``serve`` (real time)."""
+"""Command line: ``python -m realtime_worker simulate ...`` (offline) and ``serve`` (real time).
+
+The ``simulate`` flags that say what runs are made from the RunSpec's fields, one flag per
+field (``--start-temp-c``, ``--ice-model``, ...), with the field's type, choices and help.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import re
 import sys
+import types
+from enum import StrEnum
 from pathlib import Path
+from typing import Any, Union, get_args, get_origin
 
-from realtime_worker.config import VehicleConfigError, vehicle_path
+from realtime_worker.config import VehicleConfigError
+from realtime_worker.contract.runspec import RunSpec, parse_spec
 from realtime_worker.cycles_io import CycleFileError
 from realtime_worker.mapfiles import MapFileError
 from realtime_worker.model.cycles import CycleError
 from realtime_worker.serve import add_parser as add_serve_parser
 
+# RunSpec fields the offline runner has no use for: it simulates the ICE, as fast as it goes
+NOT_OFFLINE = ("ice_source", "pace", "speed_factor")
+# Earlier names of spec flags, still accepted
+ALIASES = {"ice_model": ["--ice"], "fmu_path": ["--fmu"], "fmu_mapping_path": ["--fmu-mapping"],
+           "hot_start": ["--hot"]}
 
-def _vehicle_arg(v: str | None) -> Path | None:
-    """A vehicle YAML path, or a name from configs/vehicles/ (as the console and API use)."""
-    if v is None or Path(v).is_file():
-        return None if v is None else Path(v)
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _base(annotation: Any) -> Any:
+    """``X | None`` -> X."""
+    if get_origin(annotation) in (Union, types.UnionType):
+        args = [a for a in get_args(annotation) if a is not type(None)]
+        return args[0] if len(args) == 1 else annotation
+    return annotation
+
+
+def _param(text: str) -> tuple[str, Any]:
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"{text!r}: give NAME=VALUE")
     try:
-        return vehicle_path(v)
-    except ValueError as exc:
-        raise ValueError(f"vehicle {v!r} is no file, and as a name: {exc}") from None
+        return name, json.loads(value)  # 0.3, 12, true, "text"
+    except ValueError:
+        return name, value
+
+
+def add_spec_flags(ap: argparse.ArgumentParser) -> None:
+    """One flag per RunSpec field (the offline ones); absent flags keep the spec's default."""
+    for name, f in RunSpec.model_fields.items():
+        if name in NOT_OFFLINE:
+            continue
+        kind = _base(f.annotation)
+        default = f.get_default(call_default_factory=True)
+        shown = "" if f.is_required() or default in (None, {}) else f" (default {default})"
+        opts: dict[str, Any] = {"dest": name, "default": None, "required": f.is_required(),
+                                "help": (f.description or f.title or name) + shown}
+        if isinstance(kind, type) and issubclass(kind, StrEnum):
+            opts["choices"] = [m.value for m in kind]
+        elif kind is bool:
+            opts["action"] = "store_const"
+            opts["const"] = True
+        elif get_origin(kind) is dict:
+            opts.update(action="append", type=_param, metavar="NAME=VALUE")
+        elif kind in (int, float):
+            opts["type"] = kind
+        ap.add_argument(_flag(name), *ALIASES.get(name, []), **opts)
+
+
+def spec_from_args(args: argparse.Namespace) -> tuple[RunSpec, Path | None, Path | None]:
+    """The RunSpec of the flags given, and the vehicle YAML / cycle CSV named by a path
+    instead of a library name (``--vehicle my.yaml``, ``--cycle my.csv@0:60``)."""
+    values = {n: getattr(args, n) for n in RunSpec.model_fields
+              if n not in NOT_OFFLINE and getattr(args, n) is not None}
+    if "params" in values:
+        values["params"] = dict(values["params"])
+    vehicle_file = cycle_file = None
+    if "vehicle" in values and Path(values["vehicle"]).is_file():
+        vehicle_file = Path(values.pop("vehicle"))
+    path, cut, rest = str(values["cycle"]).rpartition("@")
+    if not cut:
+        path, rest = rest, ""
+    if Path(path).suffix.lower() == ".csv" or Path(path).is_file():
+        cycle_file = Path(path)
+        stem = re.sub(r"[^A-Za-z0-9_.-]", "_", cycle_file.stem)[:64] or "file"
+        values["cycle"] = stem + (f"@{rest}" if cut else "")
+    try:
+        return parse_spec(values, ""), vehicle_file, cycle_file
+    except ValueError as exc:  # name the flags, not the fields
+        text = str(exc)
+        for n in RunSpec.model_fields:
+            text = re.sub(rf"\b{n}(?=[:=]| applies)", _flag(n), text)
+        raise ValueError(text) from None
 
 
 def _simulate(args: argparse.Namespace) -> int:
     from realtime_worker.offline import format_summary, simulate
 
+    spec, vehicle_file, cycle_file = spec_from_args(args)
     summary = simulate(
-        _vehicle_arg(args.vehicle),
-        args.cycle,
+        spec,
         Path(args.out),
         dt_s=args.dt,
         soc_init=args.soc_init,
@@ -36,11 +112,8 @@ def _simulate(args: argparse.Namespace) -> int:
         plots=not args.no_plots,
         progress=not args.quiet,
         output_rate_hz=args.output_rate_hz,
-        ice_model=args.ice,
-        fmu=args.fmu,
-        fmu_mapping=args.fmu_mapping,
-        start_temp_c=args.start_temp_c,
-        hot=True if args.hot else None,
+        vehicle_file=vehicle_file,
+        cycle_file=cycle_file,
     )
     print(format_summary(summary))
     print(f"results in {args.out}/ (summary.json, timeseries.parquet, *.png)")
@@ -50,11 +123,9 @@ def _simulate(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m realtime_worker")
     sub = ap.add_subparsers(dest="command", required=True)
-    sim = sub.add_parser("simulate", help="simulate a drive cycle offline, as fast as possible")
-    sim.add_argument("--vehicle", default=None,
-                     help="vehicle YAML path or a name from configs/vehicles/ "
-                          "(default: golf_gte_p2)")
-    sim.add_argument("--cycle", required=True, help="built-in cycle name or a CSV path")
+    sim = sub.add_parser("simulate", help="simulate a drive cycle offline, as fast as possible",
+                         epilog="--cycle and --vehicle also take a CSV / YAML file path")
+    add_spec_flags(sim)
     sim.add_argument("--dt", type=float, default=0.001, help="step in s (default 0.001)")
     sim.add_argument("--out", required=True, help="output folder")
     sim.add_argument("--soc-init", type=float, default=None, help="override the initial SOC")
@@ -63,14 +134,6 @@ def main(argv: list[str] | None = None) -> int:
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.add_argument("--output-rate-hz", type=float, default=100.0,
                      help="timeseries.parquet sample rate (default 100 Hz)")
-    sim.add_argument("--ice", choices=("map", "thermal", "fmu"), default=None,
-                     help="ICE model (default: the vehicle's ice.model, map)")
-    sim.add_argument("--fmu", default=None, help="FMU file for --ice fmu")
-    sim.add_argument("--fmu-mapping", default=None, help="variable-mapping YAML for --ice fmu")
-    start = sim.add_mutually_exclusive_group()
-    start.add_argument("--start-temp-c", type=float, default=None,
-                       help="cold start: soak temperature in degC (default: ambient, 23)")
-    start.add_argument("--hot", action="store_true", help="hot start (warmed-up engine)")
     sim.set_defaults(func=_simulate)
     add_serve_parser(sub)
     args = ap.parse_args(argv)

@@ -18,6 +18,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from realtime_worker import yaml_unique
+from realtime_worker.contract.runspec import IceModel, StartTempC, applies_problems
 from realtime_worker.mapfiles import MapFileError, load_map_set
 from realtime_worker.model import gearbox_oil
 from realtime_worker.model.maps import Table1D, Table2D
@@ -98,20 +99,23 @@ class IceCfg(_Strict):
     co2_per_fuel_kg_kg: Annotated[float, Field(gt=2, lt=4)]
     accessory_power_w: NonNeg = 0.0
     alternator_efficiency: Annotated[float, Field(gt=0.3, le=1)] = 0.65
-    # ICE model of a run (issue 6, docs/thermal_model.md); realtime_worker/ice_setup.py builds it
-    model: Literal["map", "thermal", "fmu"] = "map"
+    # The vehicle's own ICE model and start condition (docs/thermal_model.md); a RunSpec may
+    # override them, realtime_worker/ice_setup.py builds the ICE
+    model: IceModel = IceModel.MAP
     fmu: str | None = None  # FMU file (model fmu), relative to the project root unless absolute
     fmu_mapping: str | None = None  # its variable-mapping YAML (realtime_worker/fmu_ice.py)
     ambient_temp_c: Annotated[float, Field(ge=-40, le=60)] = 23.0
-    start_temp_c: Annotated[float, Field(ge=-40, le=120)] | None = None  # soak; None = ambient
+    start_temp_c: StartTempC | None = None  # cold-start soak; None = ambient
     hot_start: bool = False  # start from ThermalEngine.warmed_up_state instead of a soak
 
     @model_validator(mode="after")
     def _ice_model(self) -> IceCfg:
         if self.model == "fmu" and (self.fmu is None or self.fmu_mapping is None):
             raise ValueError("ice.model fmu needs ice.fmu (FMU file) and ice.fmu_mapping")
-        if self.hot_start and self.start_temp_c is not None:
-            raise ValueError("ice.hot_start and ice.start_temp_c exclude each other")
+        problems = applies_problems({"hot_start": self.hot_start,
+                                     "start_temp_c": self.start_temp_c})
+        if problems:
+            raise ValueError(f"ice: {'; '.join(problems)}")
         return self
 
 

@@ -249,3 +249,21 @@ def cycle_stats(cycle: Cycle) -> dict[str, float]:
         "a_max_mps2": a_max,
         "a_min_mps2": a_min,
     }
+
+
+def resolve_cycle(name: str, cut: tuple[float, float] | None = None,
+                  file: str | Path | None = None) -> Cycle:
+    """A run's cycle: the library's ``name``, or the CSV ``file`` holding it, cut to the slice
+    ``(start, end)`` in s if given (the trace between the two times, shifted to start at 0)."""
+    base = load_cycle(file if file is not None else name)
+    if cut is None:
+        return base
+    a, b = cut
+    t0, t1 = base.time_s[0], base.time_s[-1]
+    if not t0 <= a < b <= t1:
+        raise CycleError(f"cycle slice {name}@{a:g}:{b:g}: need {t0:g} <= start < end "
+                         f"<= {t1:g} s")
+    ts = [a] + [t for t in base.time_s if a < t < b] + [b]
+    grade = None if base.grade_rad is None else [base.grade_at(t) for t in ts]
+    return Cycle(f"{base.name}@{a:g}:{b:g}", [t - a for t in ts],
+                 [base.speed_at(t) for t in ts], grade)

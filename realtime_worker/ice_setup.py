@@ -1,6 +1,6 @@
-"""ICE model choice of a run (map, thermal, fmu): config/CLI/start request -> Simulation.
+"""ICE model choice of a run (map, thermal, fmu): vehicle config + RunSpec -> Simulation.
 
-The boundary between the run's choice and the pure model (issue 6). It reads the wall-heat
+The boundary between the run's choice and the pure model. It reads the wall-heat
 map, computes the hot-start state, opens and validates the FMU, and builds the Simulation:
 
 - ``map``: ``Simulation(..., IceSource.MAP)``, unchanged.
@@ -18,11 +18,12 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
 from realtime_worker.config import PROJECT_ROOT, GearboxCfg, VehicleCfg, VehicleConfigError
+from realtime_worker.contract.runspec import IceModel, RunSpec
+from realtime_worker.contract.units import ZERO_C_K
 from realtime_worker.mapfiles import MapFileError, load_map_set
 from realtime_worker.model.catalyst import Catalyst, CatalystParams
 from realtime_worker.model.cycles import Cycle
@@ -34,15 +35,8 @@ from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.simulation import IceSource, Simulation
 from realtime_worker.model.thermal_params import EngineGeometry, OilVogel, ThermalParams
 
-C_TO_K = 273.15
 DEFAULT_SOAK_C = 23.0
 DEFAULT_ICE_MAPS = PROJECT_ROOT / "maps" / "ice_1p4tsi"  # holds wall_heat_share
-
-
-class IceModel(Enum):
-    MAP = "map"
-    THERMAL = "thermal"
-    FMU = "fmu"
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,7 +44,7 @@ class IceChoice:
     model: IceModel = IceModel.MAP
     fmu_path: Path | None = None
     fmu_mapping_path: Path | None = None
-    ambient_k: float = DEFAULT_SOAK_C + C_TO_K
+    ambient_k: float = DEFAULT_SOAK_C + ZERO_C_K
     start_temp_k: float | None = None  # cold-start soak; None = ambient
     hot_start: bool = False
     maps_folder: Path = DEFAULT_ICE_MAPS
@@ -63,44 +57,34 @@ def _abs(p: str | Path) -> Path:
     return q if q.is_absolute() else PROJECT_ROOT / q
 
 
-def ice_choice(
-    cfg: VehicleCfg | None = None,
-    model: str | None = None,
-    fmu: str | Path | None = None,
-    fmu_mapping: str | Path | None = None,
-    start_temp_c: float | None = None,
-    hot: bool | None = None,
-) -> IceChoice:
-    """The vehicle config's ``ice`` choice, overridden by the CLI / start request values."""
+def ice_choice(cfg: VehicleCfg | None = None, spec: RunSpec | None = None) -> IceChoice:
+    """The vehicle config's ``ice`` choice, overridden by what the run's spec sets. The spec's
+    rules are checked again with the vehicle's own ICE model where the spec leaves it to the
+    vehicle (ValueError naming the field)."""
     ic = cfg.ice if cfg is not None else None
-    m = model if model is not None else (ic.model if ic is not None else "map")
-    try:
-        kind = IceModel(m)
-    except ValueError:
-        raise ValueError(f"ICE model {m!r} unknown (choose map, thermal or fmu)") from None
-    fmu_p = fmu if fmu is not None else (ic.fmu if ic is not None else None)
-    map_p = fmu_mapping if fmu_mapping is not None else (ic.fmu_mapping if ic is not None else None)
-    if hot is not None and hot and start_temp_c is not None:
-        raise ValueError("a hot start and a start temperature exclude each other")
-    if start_temp_c is not None and not -40.0 <= start_temp_c <= 120.0:
-        raise ValueError(f"start temperature {start_temp_c} degC outside -40..120 degC")
-    if kind is not IceModel.THERMAL and (start_temp_c is not None or bool(hot)):
-        raise ValueError(f"a start temperature or a hot start needs the thermal ICE (this run "
-                         f"uses the {kind.value} ICE: add --ice thermal / ice_model thermal)")
-    if start_temp_c is not None or hot is not None:
-        t_start_c, is_hot = start_temp_c, bool(hot)
+    own = IceModel(ic.model) if ic is not None else IceModel.MAP
+    if spec is not None:
+        spec = spec.for_vehicle(own)
+    kind = spec.ice_model if spec is not None and spec.ice_model is not None else own
+    fmu_p = spec.fmu_path if spec is not None and spec.fmu_path is not None else (
+        ic.fmu if ic is not None else None)
+    map_p = spec.fmu_mapping_path if spec is not None and spec.fmu_mapping_path is not None \
+        else (ic.fmu_mapping if ic is not None else None)
+    if spec is not None and (spec.start_temp_c is not None or spec.hot_start is not None):
+        t_start_c, is_hot = spec.start_temp_c, bool(spec.hot_start)  # the spec's start wins
     else:
         t_start_c = ic.start_temp_c if ic is not None else None
         is_hot = ic.hot_start if ic is not None else False
     if kind is IceModel.FMU and (fmu_p is None or map_p is None):
         raise ValueError("ICE model fmu needs an FMU file and a mapping YAML "
-                         "(--fmu, --fmu-mapping)")
+                         "(fmu_path and fmu_mapping_path, or the vehicle's ice.fmu, "
+                         "ice.fmu_mapping)")
     return IceChoice(
         model=kind,
         fmu_path=_abs(fmu_p) if fmu_p is not None else None,
         fmu_mapping_path=_abs(map_p) if map_p is not None else None,
-        ambient_k=(ic.ambient_temp_c if ic is not None else DEFAULT_SOAK_C) + C_TO_K,
-        start_temp_k=None if t_start_c is None else t_start_c + C_TO_K,
+        ambient_k=(ic.ambient_temp_c if ic is not None else DEFAULT_SOAK_C) + ZERO_C_K,
+        start_temp_k=None if t_start_c is None else t_start_c + ZERO_C_K,
         hot_start=is_hot,
         maps_folder=_abs(ic.maps) if ic is not None else DEFAULT_ICE_MAPS,
         gearbox=cfg.gearbox if cfg is not None else None,

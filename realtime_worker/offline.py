@@ -13,13 +13,14 @@ import json
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from realtime_worker.config import DEFAULT_VEHICLE, load_vehicle, read_vehicle, twin_path
-from realtime_worker.cycles_io import load_cycle
+from realtime_worker.config import load_vehicle, read_vehicle, twin_path, vehicle_path
+from realtime_worker.contract.runspec import IceSource, RunSpec
+from realtime_worker.cycles_io import resolve_cycle
 from realtime_worker.ice_setup import IceChoice, build_simulation, ice_choice
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.hev_ecu import HevMode
@@ -42,10 +43,14 @@ def run_cycle(
     progress: bool = False,
     label: str = "",
     ice: IceChoice | None = None,
+    params: Mapping[str, Any] | None = None,
+    known_only: bool = False,
 ) -> RunOutput:
     """Simulate ``cycle`` with ``vp``; returns the summary and the decimated samples.
 
     ``ice``: the ICE model choice (None = map ICE). A wrong FMU/mapping raises before step 1.
+    ``params``: live parameter values the run starts with (as a RunSpec's ``params``);
+    ``known_only``: skip those this vehicle lacks (the conventional twin has no strategy).
     """
     if ice is None:
         sim = Simulation(vp, cycle, dt_s)
@@ -53,6 +58,8 @@ def run_cycle(
     else:
         sim, link = build_simulation(vp, cycle, dt_s, ice)
     try:
+        if params:
+            apply_params(sim, params, known_only)
         out = _run(sim, cycle, dt_s, output_rate_hz, progress, label or vp.name,
                    link.before_step if link is not None else None)
         # FMU round trip per step (ice fmu), else None: is it affordable at 1 kHz?
@@ -98,6 +105,28 @@ def _run(sim: Simulation, cycle: Cycle, dt_s: float, output_rate_hz: float, prog
     return RunOutput(acc.finish(sim, wall), rows)
 
 
+def apply_params(sim: Simulation, values: Mapping[str, Any], known_only: bool = False) -> None:
+    """Start values of the vehicle's live parameters, checked as the worker checks an edit;
+    ValueError naming each refused one. ICE-ECU parameters live on a bench's engine ECU."""
+    from realtime_worker.params import Ack, ParamGroup, ParamStore
+    from realtime_worker.run_parts import apply_to_model, param_defs
+
+    store = ParamStore(param_defs(sim))
+    if known_only:
+        values = {n: v for n, v in values.items() if n in store.defs}
+        if not values:
+            return
+    res = store.submit(dict(values), run_active=False)
+    reasons = dict(res.reasons)
+    reasons.update({n: "an ICE-ECU parameter: it applies on a bench only" for n in values
+                    if n in store.defs and store.defs[n].group is ParamGroup.ICE_ECU})
+    if reasons:
+        raise ValueError("params: " + "; ".join(f"{n}: {why}"
+                                                for n, why in sorted(reasons.items())))
+    store.apply_pending(0.0, run_active=False)
+    apply_to_model(sim, store.defs, Ack(0, True, 0.0, store.values(), {}, {}))
+
+
 def write_timeseries(path: Path, rows: list[tuple[float, ...]]) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -115,8 +144,7 @@ def write_timeseries(path: Path, rows: list[tuple[float, ...]]) -> None:
 
 
 def simulate(
-    vehicle: str | Path | None,
-    cycle_name: str,
+    spec: RunSpec,
     out_dir: Path,
     dt_s: float = 0.001,
     soc_init: float | None = None,
@@ -124,47 +152,37 @@ def simulate(
     plots: bool = True,
     progress: bool = True,
     output_rate_hz: float = 100.0,
-    ice_model: str | None = None,
-    fmu: str | None = None,
-    fmu_mapping: str | None = None,
-    start_temp_c: float | None = None,
-    hot: bool | None = None,
+    vehicle_file: Path | None = None,
+    cycle_file: Path | None = None,
 ) -> dict[str, Any]:
-    """The ``simulate`` command: run, compare with the twin, write everything to out_dir.
+    """The ``simulate`` command: run ``spec``, compare with the twin, write it all to out_dir.
 
-    ICE choice: the vehicle's ``ice.model`` (default map) unless ``ice_model`` etc. override
-    it; the conventional twin runs with the same choice.
+    ``vehicle_file`` / ``cycle_file``: a vehicle YAML / cycle CSV outside the library, in place
+    of the spec's names. The ICE choice is the vehicle's ``ice`` section unless the spec
+    overrides it; the conventional twin runs with the same choice and the parameters it has.
+    The pace is the machine's: as fast as it goes.
     """
-    vp = load_vehicle(vehicle)
+    if spec.ice_source is IceSource.BENCH:
+        raise ValueError("ice_source bench needs a bench: the offline runner simulates the ICE")
+    vpath = vehicle_file if vehicle_file is not None else vehicle_path(spec.vehicle)
+    vp = load_vehicle(vpath)
     if soc_init is not None:
         vp = replace(vp, soc_init=soc_init)
-    cfg = read_vehicle(vehicle if vehicle is not None else DEFAULT_VEHICLE)
-    ice = ice_choice(cfg, ice_model, fmu, fmu_mapping, start_temp_c, hot)
-    cycle = load_cycle(cycle_name)
-    main = run_cycle(vp, cycle, dt_s, output_rate_hz, progress, vp.name, ice)
+    ice = ice_choice(read_vehicle(vpath), spec)
+    cycle = resolve_cycle(spec.cycle_name, spec.cycle_slice, cycle_file)
+    main = run_cycle(vp, cycle, dt_s, output_rate_hz, progress, vp.name, ice, spec.params)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = main.summary
     twin_out: RunOutput | None = None
-    if compare:
-        tp = twin_path(read_vehicle(vehicle) if vehicle is not None else None)
-        if tp is not None:
-            twin_vp = load_vehicle(tp)
-            twin_ice = ice_choice(read_vehicle(tp), ice_model, fmu, fmu_mapping,
-                                  start_temp_c, hot)
-            twin_out = run_cycle(twin_vp, load_cycle(cycle_name), dt_s, output_rate_hz,
-                                 progress, twin_vp.name, twin_ice)
-            ts = twin_out.summary
-            f_h = summary["fuel_l_per_100km_soc_corrected"]
-            f_c = ts["fuel_l_per_100km_soc_corrected"]
-            summary["comparison"] = {
-                "twin": twin_vp.name,
-                "twin_fuel_l_per_100km": ts["fuel_l_per_100km"],
-                "twin_co2_g_per_km": ts["co2_g_per_km"],
-                "fuel_saving_share_soc_corrected": 1.0 - f_h / f_c
-                if f_h is not None and f_c is not None and f_c > 0 else None,
-            }
-            (out_dir / "twin_summary.json").write_text(json.dumps(ts, indent=2) + "\n")
-            write_timeseries(out_dir / "twin_timeseries.parquet", twin_out.rows)
+    tp = twin_path(read_vehicle(vpath)) if compare else None
+    if tp is not None:
+        twin_vp = load_vehicle(tp)
+        twin_cycle = resolve_cycle(spec.cycle_name, spec.cycle_slice, cycle_file)
+        twin_out = run_cycle(twin_vp, twin_cycle, dt_s, output_rate_hz, progress, twin_vp.name,
+                             ice_choice(read_vehicle(tp), spec), spec.params, known_only=True)
+        summary["comparison"] = _comparison(summary, twin_out.summary, twin_vp.name)
+        (out_dir / "twin_summary.json").write_text(json.dumps(twin_out.summary, indent=2) + "\n")
+        write_timeseries(out_dir / "twin_timeseries.parquet", twin_out.rows)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_timeseries(out_dir / "timeseries.parquet", main.rows)
     if plots:
@@ -177,6 +195,18 @@ def simulate(
                                       if twin_out is not None else []),
         )
     return summary
+
+
+def _comparison(summary: dict[str, Any], ts: dict[str, Any], twin: str) -> dict[str, Any]:
+    f_h = summary["fuel_l_per_100km_soc_corrected"]
+    f_c = ts["fuel_l_per_100km_soc_corrected"]
+    return {
+        "twin": twin,
+        "twin_fuel_l_per_100km": ts["fuel_l_per_100km"],
+        "twin_co2_g_per_km": ts["co2_g_per_km"],
+        "fuel_saving_share_soc_corrected": 1.0 - f_h / f_c
+        if f_h is not None and f_c is not None and f_c > 0 else None,
+    }
 
 
 def _fmt(v: float | None, spec: str) -> str:

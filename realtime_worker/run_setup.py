@@ -5,15 +5,14 @@ the cycle, creating the Simulation, parameter store, limit monitor and recorder;
 loop: closing the journal, MDF4 finalisation and run.json. Errors in a start request raise
 ``ValueError`` with a message naming the problem, before anything was created on disk.
 
-Cycle argument: a built-in name (``nedc``), an absolute CSV path, or either with a slice
-suffix ``@start:end`` in seconds (``wltc_class3b@0:120``): the trace between the two times,
-shifted to start at 0.
+The run is the start request's RunSpec (realtime_worker/contract/runspec.py): a library cycle
+by name, or the request's ``cycle_file`` for a cycle the library does not hold, either sliced
+as the spec's cycle says.
 """
 
 from __future__ import annotations
 
 import json
-import re
 import secrets
 import time
 from array import array
@@ -30,7 +29,7 @@ from realtime_worker.config import (
     read_vehicle,
     vehicle_path,
 )
-from realtime_worker.cycles_io import load_cycle
+from realtime_worker.cycles_io import resolve_cycle
 from realtime_worker.ice_setup import FmuLink, build_simulation, check_fmu_realtime, ice_choice
 from realtime_worker.limits import LimitMonitor
 from realtime_worker.loop import Loop, LoopStatsSnapshot, Mode
@@ -51,7 +50,6 @@ from realtime_worker.run_parts import (
 from realtime_worker.supervisor import RunState
 from realtime_worker.transport import PendingCommand
 
-_SLICE_RE = re.compile(r"^(?P<name>.+)@(?P<a>\d+(\.\d+)?):(?P<b>\d+(\.\d+)?)$")
 _MODES = {c.Pace.REALTIME: Mode.REALTIME, c.Pace.ACCELERATED: Mode.ACCELERATED,
           c.Pace.OFFLINE: Mode.OFFLINE}
 
@@ -146,7 +144,7 @@ class RunCtx:
         report = self.recorder.finalise()
         summary = self.acc.finish(self.sim, wall_s)
         extra = {
-            "ice_source": self.args.ice_source.value, "pace": self.args.pace.value,
+            "ice_source": self.args.spec.ice_source.value, "pace": self.args.spec.pace.value,
             "speed_factor": self.factor, "state": state.value, "reason": self.end_reason,
             "recording": recording_info(report),
             "recorder": {"overflowed": self.recorder.overflowed, "fault": self.recorder.fault,
@@ -161,21 +159,6 @@ class RunCtx:
                     results=results(summary, snap, self.bench_fuel_kg, extra))
         write_run_json(self.run_dir, data)
         return report
-
-
-def resolve_cycle(arg: str) -> Cycle:
-    m = _SLICE_RE.match(arg)
-    if m is None:
-        return load_cycle(arg)
-    base = load_cycle(m["name"])
-    a, b = float(m["a"]), float(m["b"])
-    t0, t1 = base.time_s[0], base.time_s[-1]
-    if not t0 <= a < b <= t1:
-        raise CycleError(f"cycle slice {arg!r}: need {t0:g} <= start < end <= {t1:g} s")
-    ts = [a] + [t for t in base.time_s if a < t < b] + [b]
-    grade = None if base.grade_rad is None else [base.grade_at(t) for t in ts]
-    return Cycle(f"{base.name}@{a:g}:{b:g}", [t - a for t in ts],
-                 [base.speed_at(t) for t in ts], grade)
 
 
 _VEHICLES: dict[Path, tuple[float, VehicleParams]] = {}
@@ -207,16 +190,14 @@ def preload_vehicles() -> list[str]:
 def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamStore,
               overrides: dict[str, Any]) -> RunCtx:
     """Everything for a run; raises ValueError (nothing written) on a bad request."""
-    bench_source = args.ice_source is c.IceSource.BENCH
+    spec = args.spec
+    bench_source = spec.ice_source is c.IceSource.BENCH
     try:
-        vpath = vehicle_path(args.vehicle)
+        vpath = vehicle_path(spec.vehicle)
         vp = cached_vehicle(vpath)
-        cycle = resolve_cycle(args.cycle)
-        # ICE model choice (issue 6): the vehicle's ice.model unless the request overrides it
-        choice = ice_choice(read_vehicle(vpath),
-                            args.ice_model.value if args.ice_model is not None else None,
-                            args.fmu_path, args.fmu_mapping_path, args.start_temp_c,
-                            args.hot_start)
+        cycle = resolve_cycle(spec.cycle_name, spec.cycle_slice, args.cycle_file)
+        # the vehicle's ICE choice unless the spec overrides it
+        choice = ice_choice(read_vehicle(vpath), spec)
     except (VehicleConfigError, CycleError, MapFileError, OSError) as exc:
         raise ValueError(str(exc)) from None
     run_id = args.run_id or (f"{cfg.bench}-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"
@@ -232,7 +213,7 @@ def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamS
         sim, fmu_link = build_simulation(vp, cycle, dt, choice, bench=bench_source)
     except (VehicleConfigError, MapFileError) as exc:
         raise ValueError(str(exc)) from None
-    if fmu_link is not None and args.pace is c.Pace.REALTIME:
+    if fmu_link is not None and spec.pace is c.Pace.REALTIME:
         try:  # a throw-away instance measures the step cost (~0.1-1 s): too slow is refused
             check_fmu_realtime(choice, dt)
         except BaseException:
@@ -256,6 +237,13 @@ def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: st
     for n, v in carry.items():  # one at a time: a value invalid for this vehicle is skipped
         if new_store.submit({n: v}, run_active=False).ok:
             new_store.apply_pending(0.0, run_active=False)
+    spec = args.spec
+    if spec.params:  # the spec's own values: all of them or no run
+        res = new_store.submit(dict(spec.params), run_active=False)
+        if not res.ok:
+            raise ValueError("spec.params: " + "; ".join(f"{n}: {why}" for n, why
+                                                         in sorted(res.reasons.items())))
+        new_store.apply_pending(0.0, run_active=False)
     new_store.events.clear()
     params = new_store.values()  # the parameter set the run starts with
     apply_to_model(sim, new_store.defs, Ack(0, True, 0.0, params, {}, {}))
@@ -264,12 +252,12 @@ def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: st
     no_battery = sim.battery is None
     applied = [lc for lc in cfg.limits if not (no_battery and _battery_channel(lc.channel))]
     limits = LimitMonitor(applied, [ch.name for ch in ALL_CHANNELS])
-    mode = _MODES[args.pace]
-    factor = args.speed_factor if mode is Mode.ACCELERATED else 1.0
-    meta = {"run_id": run_id, "bench": cfg.bench, "cycle": args.cycle, "cycle_name": cycle.name,
-            "cycle_duration_s": cycle.duration_s, "vehicle": args.vehicle,
-            "ice_source": args.ice_source.value, "ice_model": sim.ice_source.value,
-            "pace": args.pace.value, "speed_factor": factor,
+    mode = _MODES[spec.pace]
+    factor = spec.speed_factor if mode is Mode.ACCELERATED else 1.0
+    meta = {"run_id": run_id, "bench": cfg.bench, "spec": spec.stored(), "cycle": spec.cycle,
+            "cycle_name": cycle.name, "cycle_duration_s": cycle.duration_s,
+            "vehicle": spec.vehicle, "ice_source": spec.ice_source.value,
+            "ice_model": sim.ice_source.value, "pace": spec.pace.value, "speed_factor": factor,
             "dt_s": dt, "started_wall_s": time.time(),
             "params": params, "params_edited": edited_params(defs, params),
             "limits_not_applied": sorted({lc.channel for lc in cfg.limits} -
@@ -280,7 +268,7 @@ def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: st
                         block_rows=rc.block_rows, fsync_interval_s=rc.fsync_interval_s)
     recorder.start()
     write_run_json(run_dir, dict(meta, state="running", parameters=params))
-    return RunCtx(run_id=run_id, run_dir=run_dir, cycle_arg=args.cycle, args=args, sim=sim,
+    return RunCtx(run_id=run_id, run_dir=run_dir, cycle_arg=spec.cycle, args=args, sim=sim,
                   acc=RunSummary(cycle, dt), recorder=recorder, store=new_store, defs=defs,
                   limits=limits, mode=mode, factor=factor, bench_source=bench_source,
                   max_dyno=cfg.link.max_dyno_speed_rad_s, meta=meta, fmu_link=fmu_link)

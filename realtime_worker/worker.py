@@ -494,8 +494,8 @@ class Worker(WorkerCommands):
                         completion_pct(s[_I_T], r.sim.cycle.duration_s,
                                        r.sim.finished) / 100.0,
                         _MODE_NAMES[int(s[_I_MODE])], int(s[_I_GEAR]),
-                        tuple(alarms), loop, pace=r.args.pace,
-                        speed_factor=None if r.args.pace is c.Pace.OFFLINE else r.factor)
+                        tuple(alarms), loop, pace=r.args.spec.pace,
+                        speed_factor=None if r.args.spec.pace is c.Pace.OFFLINE else r.factor)
 
     def _status_main(self) -> None:
         while True:

@@ -116,8 +116,8 @@ class WorkerCommands:
                                  f"(allowed: {allowed})")
         if self._shutdown:
             return c.reply_error(c.ErrorCode.REFUSED, "cannot start: worker is shutting down")
-        if args.pace not in self.cfg.allowed_paces():
-            return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: pace {args.pace.value} "
+        if args.spec.pace not in self.cfg.allowed_paces():
+            return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: pace {args.spec.pace.value} "
                                  f"is refused on hardware bench {self.cfg.bench}; a real engine "
                                  "and dyno run in real time only")
         try:
@@ -131,7 +131,7 @@ class WorkerCommands:
         self.bench.activate()
         self.run = r  # the SafeStopTarget of the supervisor during the run
         self.sup.command(Command.ARM, 0.0, f"run {r.run_id}")
-        res = self.sup.command(Command.START, 0.0, f"{args.cycle} by {req.caller or '?'}")
+        res = self.sup.command(Command.START, 0.0, f"{args.spec.cycle} by {req.caller or '?'}")
         self.run = None
         if not res.ok:  # cannot happen after the ARM check; never leave the bench active
             self.bench.deactivate(success=False)

@@ -15,7 +15,8 @@ from backend.link import as_dict
 from backend.repos import Role, Run, RunStatus
 from backend.routers.runs import run_out
 from backend.rpc import call, locked, require_bench, require_lock
-from backend.schemas import BenchOut, CommandOut, Message, RunOut, RunStartIn
+from backend.schemas import BenchOut, CommandOut, Message, RunOut
+from realtime_worker.contract.runspec import RunSpec
 
 router = APIRouter(prefix="/api/benches", tags=["benches"])
 
@@ -78,19 +79,20 @@ def unlock(bench: BenchName, user: Operator, svc: ServicesDep) -> Message:
 
 
 @router.post("/{bench}/runs", response_model=RunOut, status_code=status.HTTP_201_CREATED)
-def start_run(bench: BenchName, body: RunStartIn, user: Operator, svc: ServicesDep) -> RunOut:
+def start_run(bench: BenchName, body: RunSpec, user: Operator, svc: ServicesDep) -> RunOut:
+    """Start the run ``body`` describes (its rules: the RunSpec's, 422 naming the field)."""
     checked_name(bench, "bench")
-    cycle = checked_name(body.cycle, "cycle")
-    checked_name(body.vehicle, "vehicle")
     require_bench(svc, bench)
     if not (svc.settings.vehicles_dir / f"{body.vehicle}.yaml").is_file():
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"unknown vehicle {body.vehicle!r}")
-    # Built-in cycles go by name; an upload goes by the absolute path of its CSV (worker and
+    # Library cycles go by name; an upload also by the absolute path of its CSV (worker and
     # backend share the machine by default; a remote worker needs the file synced).
+    cycle = body.cycle_name
+    cycle_file: str | None = None
     if svc.cycles.is_builtin(cycle):
-        cycle_arg = cycle
+        pass
     elif svc.repo.upload(cycle) is not None:
-        cycle_arg = str(svc.cycles.upload_path(cycle).resolve())
+        cycle_file = str(svc.cycles.upload_path(cycle).resolve())
     else:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"unknown cycle {cycle!r}")
     active = svc.repo.active_runs(bench)
@@ -102,19 +104,14 @@ def start_run(bench: BenchName, body: RunStartIn, user: Operator, svc: ServicesD
     if held is not None:
         raise locked(bench, held)
     run_id = f"{bench}-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}-{secrets.token_hex(3)}"
-    run = Run(id=run_id, bench=bench, cycle=cycle, vehicle=body.vehicle,
-              ice_source=body.ice_source.value, pace=body.pace.value,
-              status=RunStatus.starting, status_reason=None, started_by=user.username,
-              started_at=time.time(), ended_at=None, results=None,
-              recording_path=str(svc.settings.runs_dir / run_id / "recording.mf4"),
-              ice_model=body.ice_model.value if body.ice_model is not None else None,
-              start_temp_c=body.start_temp_c, hot_start=body.hot_start,
-              fmu_path=body.fmu_path, fmu_mapping_path=body.fmu_mapping_path)
+    run = Run(id=run_id, bench=bench, spec=body, status=RunStatus.starting, status_reason=None,
+              started_by=user.username, started_at=time.time(), ended_at=None, results=None,
+              recording_path=str(svc.settings.runs_dir / run_id / "recording.mf4"))
     # The row exists before the worker hears of the run, so its first status finds it.
     svc.repo.add_run(run)
-    payload = {"run_id": run_id, "cycle": cycle_arg, "vehicle": body.vehicle,
-               "ice_source": body.ice_source.value, "pace": body.pace.value,
-               "speed_factor": body.speed_factor, **_ice_args(body)}
+    payload: dict[str, object] = {"run_id": run_id, "spec": body.stored()}
+    if cycle_file is not None:
+        payload["cycle_file"] = cycle_file
     try:
         started = as_dict(call(svc, bench, "start", payload, caller=user.username))
     except HTTPException:
@@ -129,21 +126,6 @@ def start_run(bench: BenchName, body: RunStartIn, user: Operator, svc: ServicesD
     stored = svc.repo.get_run(run_id)
     assert stored is not None
     return run_out(svc, stored)
-
-
-def _ice_args(body: RunStartIn) -> dict[str, object]:
-    """The ICE choice for the worker's start request, as given. A field left out stays out
-    (the worker then takes the vehicle config's value): even hot_start=false is sent only
-    when the caller said so, since it overrides a vehicle configured for a hot start."""
-    args: dict[str, object] = {}
-    if body.ice_model is not None:
-        args["ice_model"] = body.ice_model.value
-    for name in ("start_temp_c", "fmu_path", "fmu_mapping_path"):
-        if getattr(body, name) is not None:
-            args[name] = getattr(body, name)
-    if "hot_start" in body.model_fields_set:
-        args["hot_start"] = body.hot_start
-    return args
 
 
 @router.post("/{bench}/{command}", response_model=CommandOut)

@@ -53,23 +53,15 @@ def _recording(svc: Services, run: Run) -> Path:
 
 
 def run_out(svc: Services, run: Run) -> RunOut:
-    return RunOut(id=run.id, bench=run.bench, cycle=run.cycle, vehicle=run.vehicle,
-                  ice_source=run.ice_source, pace=run.pace, status=run.status,
-                  status_reason=run.status_reason, started_by=run.started_by,
-                  started_at=run.started_at, ended_at=run.ended_at, results=run.results,
-                  has_recording=_recording(svc, run).is_file(),
-                  ice_model=run.ice_model or _reported_ice_model(run),
-                  start_temp_c=run.start_temp_c, hot_start=run.hot_start,
-                  fmu_path=run.fmu_path, fmu_mapping_path=run.fmu_mapping_path,
-                  completion_pct=run.completion_pct, partial=run.partial,
-                  duration_s=run.duration_s,
+    spec = run.spec
+    return RunOut(id=run.id, bench=run.bench, spec=spec, cycle=spec.cycle,
+                  vehicle=spec.vehicle, ice_source=spec.ice_source, pace=spec.pace,
+                  status=run.status, status_reason=run.status_reason,
+                  started_by=run.started_by, started_at=run.started_at, ended_at=run.ended_at,
+                  results=run.results, has_recording=_recording(svc, run).is_file(),
+                  ice_model=run.ice_model, completion_pct=run.completion_pct,
+                  partial=run.partial, duration_s=run.duration_s,
                   params=run.params or {}, params_edited=run.params_edited or {})
-
-
-def _reported_ice_model(run: Run) -> str | None:
-    """The worker's own word (run.json) for a run that left the choice to the vehicle."""
-    value = (run.results or {}).get("ice_model")
-    return value if isinstance(value, str) else None
 
 
 def _get(svc: Services, run_id: str) -> Run:

@@ -9,27 +9,9 @@ from typing import Any, Final, TypeAlias
 
 from ._codec import VERSION, ContractError, ParamValue, Reader, pack, param_value, unpack
 from .keys import RpcMethod, parse_method
+from .runspec import RunSpec, parse_spec
 
 MAX_RPC_BYTES: Final = 64 * 1024  # a request is a few hundred bytes; refuse anything absurd
-
-
-class IceSource(StrEnum):
-    SIMULATED = "simulated"
-    BENCH = "bench"
-
-
-class IceModel(StrEnum):
-    """Simulated ICE model of a run (issue 6); ignored with IceSource.BENCH."""
-
-    MAP = "map"
-    THERMAL = "thermal"
-    FMU = "fmu"
-
-
-class Pace(StrEnum):
-    REALTIME = "realtime"
-    ACCELERATED = "accelerated"
-    OFFLINE = "offline"
 
 
 class ErrorCode(StrEnum):
@@ -41,9 +23,6 @@ class ErrorCode(StrEnum):
     INTERNAL = "internal"  # a bug on the replying side; the message says what
 
 
-
-
-
 @dataclass(frozen=True, slots=True)
 class NoArgs:
     """pause, resume, reset."""
@@ -51,22 +30,11 @@ class NoArgs:
 
 @dataclass(frozen=True, slots=True)
 class StartArgs:
-    cycle: str
-    vehicle: str
-    ice_source: IceSource = IceSource.SIMULATED
-    pace: Pace = Pace.REALTIME
-    speed_factor: float = 1.0  # only for Pace.ACCELERATED
+    spec: RunSpec
     run_id: str | None = None  # the backend may choose it; the worker makes one otherwise
-    # ICE model choice (issue 6). Optional and additive: None = the vehicle config's choice;
-    # a None field is left out of the payload, so older peers see the same bytes as before.
-    ice_model: IceModel | None = None
-    fmu_path: str | None = None  # worker-side paths, for IceModel.FMU
-    fmu_mapping_path: str | None = None
-    start_temp_c: float | None = None  # cold-start soak temperature
-    hot_start: bool | None = None
-
-
-_START_OPTIONAL = ("ice_model", "fmu_path", "fmu_mapping_path", "start_temp_c", "hot_start")
+    # The CSV of a cycle the worker's library does not hold (an upload), a path on the
+    # worker's machine; spec.cycle names it.
+    cycle_file: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,12 +71,9 @@ def encode_request(req: RpcRequest) -> bytes:
         case NoArgs():
             args = {}
         case StartArgs():
-            args = {"cycle": a.cycle, "vehicle": a.vehicle, "ice_source": a.ice_source.value,
-                    "pace": a.pace.value, "speed_factor": a.speed_factor, "run_id": a.run_id}
-            for k in _START_OPTIONAL:
-                v = getattr(a, k)
-                if v is not None:
-                    args[k] = v.value if isinstance(v, IceModel) else v
+            args = {"spec": a.spec.stored(), "run_id": a.run_id}
+            if a.cycle_file is not None:
+                args["cycle_file"] = a.cycle_file
         case StopArgs():
             args = {"reason": a.reason}
         case GetParamsArgs():
@@ -126,22 +91,12 @@ def _args_for(method: RpcMethod, args: dict[str, Any]) -> RpcArgs:
         case RpcMethod.PAUSE | RpcMethod.RESUME | RpcMethod.RESET:
             out = NoArgs()
         case RpcMethod.START:
-            out = StartArgs(
-                cycle=r.str_("cycle"), vehicle=r.str_("vehicle"),
-                ice_source=r.enum("ice_source", IceSource) if r.has("ice_source")
-                else IceSource.SIMULATED,
-                pace=r.enum("pace", Pace) if r.has("pace") else Pace.REALTIME,
-                speed_factor=r.float_("speed_factor", 1e-3, 1e4) if r.has("speed_factor")
-                else 1.0,
-                run_id=r.str_("run_id", True) if r.has("run_id") else None,
-                ice_model=r.enum("ice_model", IceModel) if r.has("ice_model") else None,
-                fmu_path=r.str_("fmu_path", True) if r.has("fmu_path") else None,
-                fmu_mapping_path=r.str_("fmu_mapping_path", True)
-                if r.has("fmu_mapping_path") else None,
-                start_temp_c=r.float_("start_temp_c", -40.0, 120.0)
-                if r.has("start_temp_c") else None,
-                hot_start=r.bool_("hot_start") if r.has("hot_start") else None,
-            )
+            try:
+                spec = parse_spec(r.map_("spec"), f"{r.what}.spec")
+            except ValueError as exc:
+                raise ContractError(str(exc)) from None
+            out = StartArgs(spec, r.str_("run_id", True) if r.has("run_id") else None,
+                            r.str_("cycle_file", True) if r.has("cycle_file") else None)
         case RpcMethod.STOP | RpcMethod.ABORT:
             out = StopArgs(reason=r.str_("reason") if r.has("reason") else "")
         case RpcMethod.GET_PARAMS:

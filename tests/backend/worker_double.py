@@ -122,10 +122,11 @@ class WorkerDouble:
                 args = req.args
                 assert isinstance(args, c.StartArgs)
                 self.run_id = args.run_id or f"{self.bench}-double-{int(time.time())}"
-                self.cycle = args.cycle
-                self.pace = args.pace  # published in the status, as the real worker does
-                self.factor = None if args.pace is c.Pace.OFFLINE else (
-                    args.speed_factor if args.pace is c.Pace.ACCELERATED else 1.0)
+                spec = args.spec
+                self.cycle = spec.cycle
+                self.pace = spec.pace  # published in the status, as the real worker does
+                self.factor = None if spec.pace is c.Pace.OFFLINE else (
+                    spec.speed_factor if spec.pace is c.Pace.ACCELERATED else 1.0)
                 self.t_s = 0.0
                 self.rows = []
             if target in (c.RunState.FINISHED, c.RunState.ABORTED):

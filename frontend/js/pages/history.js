@@ -94,16 +94,18 @@ export function headlineKpis(run) {
   return out;
 }
 
-// The simulated ICE of a run (or of a start request): "thermal ICE · cold 10 °C",
-// "thermal ICE · hot start", "map ICE"; "" when it is not known (the vehicle's own, not yet
-// reported) or the run drives the real bench engine.
+// The simulated ICE of a run (its spec, with the model the backend knows) or of a start
+// request (a RunSpec body): "thermal ICE · cold 10 °C", "thermal ICE · hot start", "map ICE";
+// "" when it is not known (the vehicle's own, not yet reported) or the run drives the real
+// bench engine.
 export function iceLabel(run) {
-  if (!run || (run.ice_source || "simulated") !== "simulated") return "";
-  const model = run.ice_model || (run.results && typeof run.results.ice_model === "string" ? run.results.ice_model : "");
+  const spec = run && run.spec ? { ...run.spec, ice_model: run.ice_model || run.spec.ice_model } : run;
+  if (!spec || (spec.ice_source || "simulated") !== "simulated") return "";
+  const model = spec.ice_model || (run.results && typeof run.results.ice_model === "string" ? run.results.ice_model : "");
   if (!model) return "";
   let start = "";
-  if (run.hot_start) start = " · hot start";
-  else if (typeof run.start_temp_c === "number" && Number.isFinite(run.start_temp_c)) start = ` · cold ${fmt(run.start_temp_c, 1).replace(/\.0$/, "")} °C`;
+  if (spec.hot_start) start = " · hot start";
+  else if (typeof spec.start_temp_c === "number" && Number.isFinite(spec.start_temp_c)) start = ` · cold ${fmt(spec.start_temp_c, 1).replace(/\.0$/, "")} °C`;
   return `${model} ICE${start}`;
 }
 

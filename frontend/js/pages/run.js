@@ -1,4 +1,4 @@
-// Run detail (#/runs/<run_id>): what the run was (bench, cycle, vehicle, ICE, pace, who started
+// Run detail (#/runs/<run_id>): what the run was (bench, cycle, vehicle, ICE, pace, its RunSpec, who started
 // it, duration in model time, completion), its KPIs, the parameter set it ran with and the
 // live edits during it, plots of the recording (decimated traces), events and alarms.
 
@@ -84,6 +84,14 @@ function table(id, caption, heads, rows, empty) {
     h("tbody", {}, rows.length ? rows : h("tr", {}, h("td", { colspan: heads.length, class: "empty" }, empty)))));
 }
 
+// The run's spec as requested (the stored RunSpec): the fields that are set, null ones left out.
+export function specList(spec) {
+  const text = (v) => (typeof v === "object" ? JSON.stringify(v) : String(v));
+  return h("dl", { class: "kv compact", id: "run-spec" }, Object.entries(spec || {})
+    .filter(([, v]) => v !== null && !(typeof v === "object" && !Object.keys(v).length))
+    .map(([k, v]) => [h("dt", {}, k), h("dd", { "data-spec": k }, text(v))]));
+}
+
 function modelTime(t) { return typeof t === "number" && Number.isFinite(t) && t > 0 ? `${fmt(t, 3)} s` : "—"; }
 
 export async function render(root, ctx) {
@@ -136,7 +144,8 @@ export async function render(root, ctx) {
     why ? h("p", { class: "status-reason" }, why) : null,
     run.partial ? h("p", { class: "warn-note", role: "note" }, `This run ${completionText(run)}: its KPIs cover only the part driven.`) : null,
     h("div", { class: "detail-grid" },
-      h("section", { class: "card" }, h("h2", {}, "Run"), facts, files),
+      h("section", { class: "card" }, h("h2", {}, "Run"), facts, files,
+        h("details", { open: true }, h("summary", {}, "Run spec, as requested"), specList(run.spec))),
       h("section", { class: "card", id: "run-kpis" }, h("h2", {}, "KPIs ", partialBadge(run)),
         headline.length ? h("dl", { class: "kv compact headline" }, headline.map(([k, v, note]) => [h("dt", {}, k),
           h("dd", { title: note || "" }, v)])) : h("p", { class: "empty" }, "No results (yet)."),
