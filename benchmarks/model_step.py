@@ -25,6 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from realtime_worker.config import DEFAULT_VEHICLE, load_vehicle, read_vehicle  # noqa: E402
+from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.cycles_io import load_cycle  # noqa: E402
 from realtime_worker.ice_setup import build_simulation, ice_choice  # noqa: E402
 from realtime_worker.model.simulation import Simulation  # noqa: E402
@@ -36,7 +37,8 @@ def step_cost(seconds: float, ice: str = "map") -> list[int]:
         sim = Simulation(load_vehicle(None), cyc, 0.001)
     else:
         sim, _ = build_simulation(load_vehicle(None), cyc, 0.001,
-                                  ice_choice(read_vehicle(DEFAULT_VEHICLE), ice))
+                                  ice_choice(read_vehicle(DEFAULT_VEHICLE),
+                                             RunSpec(cycle="nedc", ice_model=ice)))
     ns = []
     clock = time.perf_counter_ns
     step = sim.step

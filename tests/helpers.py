@@ -6,6 +6,7 @@ import random
 import socket
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 # Listen ports for test servers come from below the kernel's ephemeral range (Linux default
@@ -44,3 +45,20 @@ def wait_for(cond: Callable[[], Any], timeout_s: float, what: str, poll_s: float
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
         time.sleep(poll_s)
+
+
+def start_args(cycle: str | Path, run_id: str | None = None, **spec: Any) -> dict[str, Any]:
+    """A worker start request's args: the RunSpec of a library cycle name, or of a cycle CSV
+    (sent as the request's cycle_file, named by its stem; ``path.csv@0:10`` slices it)."""
+    text = str(cycle)
+    path, at, cut = text.partition("@")
+    args: dict[str, Any] = {}
+    if path.endswith(".csv"):
+        args["cycle_file"] = path
+        text = Path(path).stem + (at + cut)
+    if spec.get("pace") != "accelerated":
+        spec.pop("speed_factor", None)
+    args["spec"] = {"cycle": text, **spec}
+    if run_id is not None:
+        args["run_id"] = run_id
+    return args

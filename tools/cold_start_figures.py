@@ -25,6 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from realtime_worker.config import VEHICLES_DIR, load_vehicle, read_vehicle  # noqa: E402
+from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.cycles_io import load_cycle  # noqa: E402
 from realtime_worker.ice_setup import build_simulation, ice_choice  # noqa: E402
 from realtime_worker.model.cycles import Cycle  # noqa: E402
@@ -38,8 +39,9 @@ HEV = VEHICLES_DIR / "golf_gte_p2.yaml"
 
 def _run(cfg: Path, cycle: Cycle, hot: bool, soak_c: float | None, ambient_c: float | None,
          vp: VehicleParams | None = None, stop_at_m: float | None = None) -> Simulation:
-    choice = ice_choice(read_vehicle(cfg), "thermal", hot=hot,
-                        start_temp_c=None if hot else soak_c)
+    choice = ice_choice(read_vehicle(cfg),
+                        RunSpec(cycle="nedc", ice_model="thermal", hot_start=hot,
+                                start_temp_c=None if hot else soak_c))
     if ambient_c is not None:
         choice = replace(choice, ambient_k=ambient_c + 273.15)
     sim, _ = build_simulation(vp or load_vehicle(cfg), cycle, DT_S, choice)

@@ -15,6 +15,7 @@ from asammdf import MDF
 
 from backend.repos import Run, RunStatus
 from backend.routers.runs import CSV_FLOAT_FORMAT
+from realtime_worker.contract import RunSpec
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.simulation import state_names
 from realtime_worker.recorder import Recorder, run_dir_for
@@ -38,8 +39,8 @@ def _recorded_run(backend: Backend, run_id: str, n: int) -> None:
     rec.finalise()
     now = time.time()
     backend.client.app.state.services.repo.add_run(Run(
-        id=run_id, bench="b1", cycle="nedc", vehicle="v", ice_source="simulated",
-        pace="offline", status=RunStatus.finished, status_reason=None, started_by="otto",
+        id=run_id, bench="b1", spec=RunSpec(cycle="nedc", vehicle="v", pace="offline"),
+        status=RunStatus.finished, status_reason=None, started_by="otto",
         started_at=now, ended_at=now, results=None, recording_path=None))
 
 
@@ -82,8 +83,8 @@ def test_csv_has_no_float_noise_and_matches_the_recording(backend: Backend) -> N
     rec.finalise()
     now = time.time()
     backend.client.app.state.services.repo.add_run(Run(
-        id=run_id, bench="b1", cycle="nedc", vehicle="v", ice_source="simulated",
-        pace="offline", status=RunStatus.finished, status_reason=None, started_by="otto",
+        id=run_id, bench="b1", spec=RunSpec(cycle="nedc", vehicle="v", pace="offline"),
+        status=RunStatus.finished, status_reason=None, started_by="otto",
         started_at=now, ended_at=now, results=None, recording_path=None))
     r = backend.client.get(f"/api/runs/{run_id}/export.csv", headers=backend.viewer)
     assert r.status_code == 200, r.text

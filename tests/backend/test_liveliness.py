@@ -21,12 +21,13 @@ def test_run_left_active_by_earlier_backend_is_aborted_if_bench_never_returns(
     from backend.app import create_app
     from backend.db import Database
     from backend.repos import Repo, Run, RunStatus
+    from realtime_worker.contract import RunSpec
     from tests.backend.conftest import free_port, make_settings
 
     settings = make_settings(tmp_path, free_port())
     db = Database(settings.database_path)
     db.migrate()
-    Repo(db).add_run(Run("ghost-run", "ghost", "nedc", "v", "simulated", "realtime",
+    Repo(db).add_run(Run("ghost-run", "ghost", RunSpec(cycle="nedc", vehicle="v"),
                          RunStatus.running, None, "otto", time.time(), None, None, None))
     db.close()
     with TestClient(create_app(settings)) as client:

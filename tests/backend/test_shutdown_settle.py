@@ -13,6 +13,7 @@ from fastapi.testclient import TestClient
 
 from backend.app import create_app
 from backend.repos import Run, RunStatus
+from realtime_worker.contract import RunSpec
 from realtime_worker.recorder import run_dir_for, write_run_json
 from tests.backend.conftest import free_port, make_settings
 
@@ -23,8 +24,8 @@ def test_backend_shutdown_settles_runs_from_run_json(tmp_path: Path) -> None:
         repo = client.app.state.services.repo
         now = time.time()
         for run_id, status in (("ended-1", RunStatus.stopping), ("live-1", RunStatus.running)):
-            repo.add_run(Run(id=run_id, bench="b1", cycle="nedc", vehicle="v",
-                             ice_source="simulated", pace="realtime", status=status,
+            repo.add_run(Run(id=run_id, bench="b1", spec=RunSpec(cycle="nedc", vehicle="v"),
+                             status=status,
                              status_reason=None, started_by="otto", started_at=now,
                              ended_at=None, results=None, recording_path=None))
         write_run_json(run_dir_for(settings.runs_dir, "ended-1"),

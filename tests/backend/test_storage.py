@@ -9,6 +9,7 @@ from pathlib import Path
 from backend.db import MIGRATIONS, Database
 from backend.repos import Repo, Role, Run, RunStatus
 from backend.security import hash_password, verify_password
+from realtime_worker.contract import RunSpec
 
 
 def test_migrations_once_wal_and_threads(tmp_path: Path) -> None:
@@ -46,7 +47,7 @@ def test_passwords_hashed_and_run_roundtrip(tmp_path: Path) -> None:
     assert stored.password_hash is not None and stored.password_hash.startswith("$argon2id$")
     assert verify_password(stored.password_hash, "secret-pass")
     assert not verify_password(stored.password_hash, "wrong")
-    run = Run("r1", "b1", "nedc", "golf_gte_p2", "simulated", "realtime", RunStatus.running,
+    run = Run("r1", "b1", RunSpec(cycle="nedc"), RunStatus.running,
               None, user.username, time.time(), None, None, None)
     repo.add_run(run)
     repo.update_run("r1", status=RunStatus.finished, results={"fuel_g": 1.5})

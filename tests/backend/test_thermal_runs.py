@@ -1,19 +1,14 @@
-"""The ICE model of a run through the HTTP API (issue 6): bad combinations are 422s naming
-the fields, a schema-2 database migrates without losing its runs, and a short accelerated
-thermal cold start at 10 degC on the REAL worker lands in the history with its ICE model,
-start condition and thermal KPIs."""
+"""The ICE model of a run through the HTTP API: bad combinations are 422s naming the fields,
+and a short accelerated thermal cold start at 10 degC on the REAL worker lands in the history
+with its ICE model, start condition (its RunSpec) and thermal KPIs."""
 
 from __future__ import annotations
 
 import json
-import time
-from pathlib import Path
 from typing import Any
 
 import pytest
 
-from backend.db import MIGRATIONS, Database
-from backend.repos import Repo
 from tests.backend.conftest import REAL_BENCH, Backend, short_cycle_csv, wait_for
 
 pytestmark = pytest.mark.timeout(120)
@@ -22,9 +17,9 @@ BAD = [  # (body additions, words the 422 must contain)
     ({"hot_start": True, "start_temp_c": 10.0}, ["hot_start", "start_temp_c"]),
     ({"ice_source": "bench", "ice_model": "thermal"}, ["ice_model", "ice_source=bench"]),
     ({"ice_source": "bench", "start_temp_c": 5.0}, ["start_temp_c", "ice_source=bench"]),
-    ({"fmu_path": "/x.fmu"}, ["fmu_path", "ice_model=fmu"]),
+    ({"ice_model": "map", "fmu_path": "/x.fmu"}, ["fmu_path", "ice_model=fmu"]),
     ({"ice_model": "thermal", "fmu_path": "/x.fmu", "fmu_mapping_path": "/x.yaml"},
-     ["fmu_path and fmu_mapping_path", "ice_model=thermal"]),
+     ["fmu_path applies", "fmu_mapping_path applies", "ice_model=thermal"]),
     ({"ice_model": "map", "hot_start": True}, ["hot_start", "thermal"]),
     ({"ice_model": "thermal", "start_temp_c": 121.0}, ["start_temp_c", "120"]),
     ({"ice_model": "thermal", "start_temp_c": -41.0}, ["start_temp_c", "-40"]),
@@ -60,32 +55,8 @@ def test_bad_ice_combinations_are_422_naming_the_fields(backend: Backend) -> Non
                      "hot_start": False})
     assert r.status_code == 201, r.text
     run = r.json()
-    assert (run["ice_model"], run["start_temp_c"], run["hot_start"]) == ("thermal", -7.0, False)
-
-
-def test_schema_2_database_migrates_and_keeps_its_runs(tmp_path: Path) -> None:
-    """Migration 3 adds the ICE columns; a run stored before reads as the vehicle's own."""
-    path = tmp_path / "old.sqlite3"
-    old = Database(path)
-    conn = old.connect()
-    conn.execute("CREATE TABLE schema_migrations (version INTEGER PRIMARY KEY, "
-                 "applied_at REAL NOT NULL)")
-    for version, script in enumerate(MIGRATIONS[:2], start=1):
-        for statement in script.split(";"):
-            if statement.strip():
-                conn.execute(statement)
-        conn.execute("INSERT INTO schema_migrations VALUES (?, 0)", (version,))
-    conn.execute("INSERT INTO runs (id, bench, cycle, vehicle, ice_source, pace, status, "
-                 "started_at) VALUES ('r0', 'b1', 'nedc', 'golf_gte_p2', 'simulated', "
-                 "'realtime', 'finished', ?)", (time.time(),))
-    old.close()
-    db = Database(path)
-    assert db.migrate() == len(MIGRATIONS) >= 3
-    run = Repo(db).get_run("r0")
-    assert run is not None and run.cycle == "nedc"
-    assert (run.ice_model, run.start_temp_c, run.hot_start, run.fmu_path) == (
-        None, None, False, None)
-    db.close()
+    spec = run["spec"]
+    assert (run["ice_model"], spec["start_temp_c"], spec["hot_start"]) == ("thermal", -7.0, False)
 
 
 def _run(b: Backend, run_id: str) -> dict[str, Any]:
@@ -111,11 +82,12 @@ def test_real_worker_thermal_cold_start_at_10c_in_history(backend: Backend) -> N
                      "ice_model": "thermal", "start_temp_c": 10.0})
     assert r.status_code == 201, r.text
     run_id = r.json()["id"]
-    assert (r.json()["ice_model"], r.json()["start_temp_c"]) == ("thermal", 10.0)
+    assert (r.json()["ice_model"], r.json()["spec"]["start_temp_c"]) == ("thermal", 10.0)
     run = wait_for(lambda: (d := _run(b, run_id))["status"] not in ("starting", "running")
                    and d["results"] and d, 60.0, "thermal run ended with results")
     assert run["status"] == "finished", (run["status_reason"], run["events"], run["alarms"])
-    assert (run["ice_model"], run["start_temp_c"], run["hot_start"]) == ("thermal", 10.0, False)
+    assert (run["ice_model"], run["spec"]["start_temp_c"], run["spec"]["hot_start"]) == (
+        "thermal", 10.0, None)
     res = run["results"]
     assert res["ice_model"] == "thermal"  # the worker ran what was asked
     # 8 s from a 10 degC soak: the coolant of a ~15 kg block has barely moved
@@ -123,4 +95,5 @@ def test_real_worker_thermal_cold_start_at_10c_in_history(backend: Backend) -> N
     assert res["catalyst_heating_phases"] is not None
     # the list shows the same record
     (item,) = c.get("/api/runs", headers=b.viewer).json()["items"]
-    assert (item["id"], item["ice_model"], item["start_temp_c"]) == (run_id, "thermal", 10.0)
+    assert (item["id"], item["ice_model"], item["spec"]["start_temp_c"]) == (
+        run_id, "thermal", 10.0)

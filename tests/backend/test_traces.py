@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from backend.repos import Run, RunStatus
+from realtime_worker.contract import RunSpec
 from realtime_worker.recorder import Recorder, run_dir_for
 from tests.backend.conftest import Backend
 
@@ -48,8 +49,8 @@ def _recorded_run(backend: Backend, run_id: str, n: int,
     rec.finalise()
     now = time.time()
     backend.client.app.state.services.repo.add_run(Run(
-        id=run_id, bench="b1", cycle="nedc", vehicle="v", ice_source="simulated",
-        pace="offline", status=RunStatus.finished, status_reason=None, started_by="otto",
+        id=run_id, bench="b1", spec=RunSpec(cycle="nedc", vehicle="v", pace="offline"),
+        status=RunStatus.finished, status_reason=None, started_by="otto",
         started_at=now - 100.0, ended_at=now, results=results, recording_path=None))
 
 

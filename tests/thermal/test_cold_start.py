@@ -8,6 +8,7 @@ import math
 import pytest
 
 from realtime_worker.config import VEHICLES_DIR, load_vehicle, read_vehicle
+from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import build_simulation, ice_choice, thermal_setup
 from realtime_worker.model.ice_thermal import ThermalState
@@ -25,7 +26,7 @@ DEFAULT_CS = ColdStartParams()
 
 
 def _ice(t0_k: float, cs: ColdStartParams = DEFAULT_CS, cat_k: float | None = None) -> ThermalIce:
-    base = thermal_setup(ice_choice(read_vehicle(CONV), "thermal"))
+    base = thermal_setup(ice_choice(read_vehicle(CONV), RunSpec(cycle="nedc", ice_model="thermal")))
     setup = ThermalIceSetup(base.params, base.wall_heat_share, base.geometry, base.oil,
                             ThermalState.uniform(t0_k), 296.15, cs,
                             catalyst_initial_k=cat_k)
@@ -170,7 +171,8 @@ def test_bad_cold_start_params_refused() -> None:
 def _slice_run(dt_s: float) -> tuple[float, float, float, float]:
     cyc = load_cycle("nedc").slice(0, 200)
     sim, _ = build_simulation(load_vehicle(CONV), cyc, dt_s,
-                              ice_choice(read_vehicle(CONV), "thermal"))
+                              ice_choice(read_vehicle(CONV),
+                                         RunSpec(cycle="nedc", ice_model="thermal")))
     t_max = 0.0
     while not sim.finished:
         sim.step()
@@ -201,7 +203,8 @@ def test_temperature_channels_thermal_and_nan_otherwise() -> None:
     cyc = load_cycle("nedc").slice(0, 5)
     for model in ("thermal", "map"):
         sim, _ = build_simulation(load_vehicle(CONV), cyc, 0.01,
-                                  ice_choice(read_vehicle(CONV), model))
+                                  ice_choice(read_vehicle(CONV),
+                                             RunSpec(cycle="nedc", ice_model=model)))
         while not sim.finished:
             sim.step()
         s = sim.sample

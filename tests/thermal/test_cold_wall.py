@@ -9,6 +9,7 @@ from __future__ import annotations
 import pytest
 
 from realtime_worker.config import VEHICLES_DIR, read_vehicle
+from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.ice_setup import ice_choice, thermal_setup
 from realtime_worker.model.ice_thermal import ThermalEngine, ThermalState
 from realtime_worker.model.ice_thermal_link import ThermalIce, ThermalIceSetup
@@ -59,7 +60,7 @@ def test_coupling_burns_the_extra_wall_heat() -> None:
     """Zero-load step at 200 rad/s from a 20 degC soak, ECU measures off: burned fuel =
     hot fuel x (1 + share x (factor - 1)), booked as cold_wall_fuel_kg."""
     base = thermal_setup(ice_choice(read_vehicle(VEHICLES_DIR / "golf_tsi_conventional.yaml"),
-                                    "thermal"))
+                                    RunSpec(cycle="nedc", ice_model="thermal")))
     setup = ThermalIceSetup(base.params, base.wall_heat_share, base.geometry, base.oil,
                             ThermalState.uniform(293.15), AMB_K, NO_COLD_START_MEASURES)
     th = ThermalIce(setup, 42.7e6)

@@ -203,7 +203,8 @@ def test_fmu_too_slow_for_real_time_is_refused(toy_fmu: Path, tmp_path: Path) ->
     (budget 0 here: always exceeded, no timing is asserted); the cost itself is reported."""
     import yaml  # type: ignore[import-untyped]
 
-    from realtime_worker.ice_setup import IceChoice, IceModel, check_fmu_realtime
+    from realtime_worker.contract import IceModel
+    from realtime_worker.ice_setup import IceChoice, check_fmu_realtime
 
     m = tmp_path / "mapping.yaml"
     m.write_text(yaml.safe_dump(GOOD))

@@ -23,6 +23,7 @@ import math
 from dataclasses import replace
 
 from realtime_worker.config import VEHICLES_DIR, load_vehicle, read_vehicle
+from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import build_simulation, ice_choice
 from realtime_worker.model.simulation import Simulation
@@ -46,8 +47,9 @@ BAND = (TAYLOR_STEWART_PENALTY * (1.0 - 1.0 / 3.0), TAYLOR_STEWART_PENALTY * (1.
 
 
 def _bag1(hot: bool) -> Simulation:
-    choice = ice_choice(read_vehicle(CONV), "thermal", hot=hot,
-                        start_temp_c=None if hot else SOAK_C)
+    choice = ice_choice(read_vehicle(CONV),
+                        RunSpec(cycle="nedc", ice_model="thermal", hot_start=hot,
+                                start_temp_c=None if hot else SOAK_C))
     choice = replace(choice, ambient_k=SOAK_C + 273.15)
     sim, _ = build_simulation(load_vehicle(CONV), load_cycle("ftp75").slice(0.0, BAG_S), DT_S,
                               choice)

@@ -14,6 +14,7 @@ import math
 import pytest
 
 from realtime_worker.config import VEHICLES_DIR, load_vehicle, read_vehicle
+from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import build_simulation, ice_choice
 from realtime_worker.model.gearbox_oil import GearboxOil, GearboxOilParams, GearboxOilSetup
@@ -120,7 +121,8 @@ def test_bad_parameters_are_refused_with_the_name() -> None:
 def _run(hot: bool, seconds: float) -> tuple:
     vp = load_vehicle(CONV)
     cyc = load_cycle("nedc").slice(0, seconds)
-    choice = ice_choice(read_vehicle(CONV), "thermal", hot=hot)
+    choice = ice_choice(read_vehicle(CONV),
+                        RunSpec(cycle="nedc", ice_model="thermal", hot_start=hot))
     sim, _ = build_simulation(vp, cyc, 0.01, choice)
     i_t = CHANNEL_INDEX["gearbox_oil_temp_k"]
     temps = []
@@ -162,7 +164,8 @@ def test_hot_start_gearbox_stays_near_the_hot_reference() -> None:
 def test_map_ice_keeps_the_warm_gearbox() -> None:
     vp = load_vehicle(CONV)
     sim, _ = build_simulation(vp, load_cycle("nedc").slice(0, 30), 0.01,
-                              ice_choice(read_vehicle(CONV), "map"))
+                              ice_choice(read_vehicle(CONV),
+                                         RunSpec(cycle="nedc", ice_model="map")))
     sim.step()
     assert sim.gearbox_oil is None and sim.gearbox.oil is None
     assert math.isnan(sim.sample[CHANNEL_INDEX["gearbox_oil_temp_k"]])
@@ -185,7 +188,7 @@ def test_vehicle_file_switches_and_tunes_the_gearbox_oil() -> None:
     doc["gearbox"]["cold_loss"] = "off"
     cfg = parse_vehicle(doc)
     sim, _ = build_simulation(vp, load_cycle("nedc").slice(0, 30), 0.01,
-                              ice_choice(cfg, "thermal"))
+                              ice_choice(cfg, RunSpec(cycle="nedc", ice_model="thermal")))
     sim.step()
     assert sim.gearbox_oil is None and sim.thermal is not None
     assert math.isnan(sim.sample[CHANNEL_INDEX["gearbox_oil_temp_k"]])
@@ -194,7 +197,7 @@ def test_vehicle_file_switches_and_tunes_the_gearbox_oil() -> None:
                           oil_ambient_w_k_per_mps=0.5)
     cfg = parse_vehicle(doc)
     sim, _ = build_simulation(to_params(cfg, str(CONV)), load_cycle("nedc").slice(0, 30),
-                              0.01, ice_choice(cfg, "thermal"))
+                              0.01, ice_choice(cfg, RunSpec(cycle="nedc", ice_model="thermal")))
     assert sim.gearbox_oil is not None
     p = sim.gearbox_oil.p
     assert (p.heat_capacity_j_k, p.ambient_w_k, p.ambient_w_k_per_mps) == (12000.0, 5.0, 0.5)

@@ -23,6 +23,7 @@ from realtime_worker.config import (
     read_vehicle,
     to_params,
 )
+from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import build_simulation, ice_choice
 from realtime_worker.model.hev_ecu import HevMode
@@ -38,7 +39,8 @@ def test_hev_cold_bag1_heating_bounded_and_ice_load_limited() -> None:
     vp = load_vehicle(DEFAULT_VEHICLE)
     assert vp.strategy is not None
     vp = replace(vp, strategy=replace(vp.strategy, cat_heating_ice_torque_max_nm=CAP_NM))
-    choice = replace(ice_choice(read_vehicle(DEFAULT_VEHICLE), "thermal", start_temp_c=24.0),
+    choice = replace(ice_choice(read_vehicle(DEFAULT_VEHICLE),
+                                RunSpec(cycle="nedc", ice_model="thermal", start_temp_c=24.0)),
                      ambient_k=297.15)
     sim, _ = build_simulation(vp, load_cycle("ftp75").slice(0.0, 505.0), DT_S, choice)
     i = CHANNEL_INDEX
@@ -74,7 +76,7 @@ def test_hev_cold_bag1_heating_bounded_and_ice_load_limited() -> None:
 def test_catalyst_channels_nan_without_thermal_ice() -> None:
     cfg = read_vehicle(DEFAULT_VEHICLE)
     sim, _ = build_simulation(load_vehicle(DEFAULT_VEHICLE), load_cycle("nedc").slice(0, 3),
-                              DT_S, ice_choice(cfg, "map"))
+                              DT_S, ice_choice(cfg, RunSpec(cycle="nedc", ice_model="map")))
     while not sim.finished:
         sim.step()
     s = sim.sample
@@ -95,7 +97,7 @@ def test_load_limit_from_the_vehicle_file_and_as_live_parameter() -> None:
             parse_vehicle(doc)
     doc["strategy"]["cat_heating_ice_torque_max_nm"] = 25
     cyc = load_cycle("nedc").slice(0, 2)
-    choice = ice_choice(read_vehicle(DEFAULT_VEHICLE), "thermal")
+    choice = ice_choice(read_vehicle(DEFAULT_VEHICLE), RunSpec(cycle="nedc", ice_model="thermal"))
     on, _ = build_simulation(vp, cyc, DT_S, choice)
     off, _ = build_simulation(load_vehicle(DEFAULT_VEHICLE), cyc, DT_S, choice)
     names_on = {d.name: d for d in param_defs(on)}

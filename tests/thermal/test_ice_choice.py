@@ -11,7 +11,9 @@ import yaml
 from realtime_worker import contract as c
 from realtime_worker.__main__ import main
 from realtime_worker.config import DEFAULT_VEHICLE, VehicleConfigError, parse_vehicle
-from realtime_worker.ice_setup import IceModel, ice_choice
+from realtime_worker.contract import IceModel
+from realtime_worker.contract.runspec import RunSpec
+from realtime_worker.ice_setup import ice_choice
 
 CYCLE_CSV = "time_s,speed_kmh\n0,0\n5,0\n15,40\n35,40\n45,0\n50,0\n"
 
@@ -27,7 +29,8 @@ def test_vehicle_config_ice_model_keys() -> None:
     d["ice"]["start_temp_c"] = -7.0
     ch = ice_choice(parse_vehicle(d))
     assert ch.model is IceModel.THERMAL and ch.start_temp_k == pytest.approx(266.15)
-    assert ice_choice(parse_vehicle(d), hot=True).hot_start  # an override wins
+    spec = RunSpec(cycle="nedc", hot_start=True)
+    assert ice_choice(parse_vehicle(d), spec).hot_start  # an override wins
     d["ice"]["model"] = "fmu"
     with pytest.raises(VehicleConfigError, match="ice.fmu"):
         parse_vehicle(d)
@@ -46,24 +49,25 @@ def test_strategy_warm_up_key_converts_to_kelvin() -> None:
     assert s.e_drive_min_coolant_temp_k == pytest.approx(323.15)
 
 
-def test_start_args_ice_fields_round_trip_and_stay_optional() -> None:
-    full = c.RpcRequest(c.RpcMethod.START, c.StartArgs(
-        "nedc", "golf_gte_p2", ice_model=c.IceModel.THERMAL, start_temp_c=5.0,
-        fmu_path=None, hot_start=False), "alice")
+def test_start_args_carry_the_run_spec_and_round_trip() -> None:
+    full = c.RpcRequest(c.RpcMethod.START, c.StartArgs(c.RunSpec(
+        cycle="nedc", vehicle="golf_gte_p2", ice_model=c.IceModel.THERMAL, start_temp_c=5.0,
+        hot_start=False)), "alice")
     assert c.decode_request("start", c.encode_request(full)) == full
-    fmu = c.RpcRequest(c.RpcMethod.START, c.StartArgs(
-        "nedc", "v", ice_model=c.IceModel.FMU, fmu_path="/x/e.fmu", fmu_mapping_path="/x/m.yaml"))
+    fmu = c.RpcRequest(c.RpcMethod.START, c.StartArgs(c.RunSpec(
+        cycle="nedc", vehicle="v", ice_model=c.IceModel.FMU, fmu_path="/x/e.fmu",
+        fmu_mapping_path="/x/m.yaml"), run_id="r1", cycle_file="/data/up.csv"))
     assert c.decode_request("start", c.encode_request(fmu)) == fmu
-    # without the new fields the payload is the one older peers know
-    plain = c.RpcRequest(c.RpcMethod.START, c.StartArgs("nedc", "v"))
-    assert c.decode_request("start", c.encode_request(plain)) == plain
-    r = c.make_request("start", {"cycle": "nedc", "vehicle": "v", "ice_model": "thermal",
-                                 "hot_start": True})
-    assert r.args.ice_model is c.IceModel.THERMAL and r.args.hot_start is True
-    with pytest.raises(c.ContractError):
-        c.make_request("start", {"cycle": "nedc", "vehicle": "v", "ice_model": "steam"})
-    with pytest.raises(c.ContractError):
-        c.make_request("start", {"cycle": "nedc", "vehicle": "v", "start_temp_c": 500.0})
+    r = c.make_request("start", {"spec": {"cycle": "nedc", "ice_model": "thermal",
+                                          "hot_start": True}})
+    assert isinstance(r.args, c.StartArgs)
+    assert r.args.spec.ice_model is c.IceModel.THERMAL and r.args.spec.hot_start is True
+    with pytest.raises(c.ContractError, match=r"args\.spec\.ice_model: Input should be"):
+        c.make_request("start", {"spec": {"cycle": "nedc", "ice_model": "steam"}})
+    with pytest.raises(c.ContractError, match=r"args\.spec\.start_temp_c: .*less than or equal "
+                       "to 120"):
+        c.make_request("start", {"spec": {"cycle": "nedc", "ice_model": "thermal",
+                                          "start_temp_c": 500.0}})
 
 
 # ---- FMU through the simulate CLI (toy FMU built in the test, nothing binary committed) ----
@@ -125,19 +129,24 @@ def test_wrong_fmu_or_mapping_refused_before_the_run(toy_fmu: tuple[Path, Path],
         assert rc == 2 and needle in err, err
         assert not out.exists()  # refused before the run: nothing written
     rc = main(["simulate", "--cycle", str(cyc), "--out", str(tmp_path / "o"), "--ice", "fmu"])
-    assert rc == 2 and "--fmu" in capsys.readouterr().err
+    assert rc == 2 and "fmu_path" in capsys.readouterr().err
 
 
 def test_start_temperature_without_the_thermal_ice_is_refused(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """--start-temp-c / --hot only mean something for the thermal ICE: with the map ICE the
-    run is refused (exit 2, naming the fix) instead of silently ignoring them."""
+    """--start-temp-c / --hot-start only mean something for the thermal ICE: with the map ICE
+    the run is refused (exit 2, naming the flag and what it needs) instead of silently
+    ignoring them; so is a vehicle whose own model is not thermal."""
     cyc = tmp_path / "short.csv"
     cyc.write_text(CYCLE_CSV)
-    for extra in (["--start-temp-c", "10"], ["--hot"]):
-        out = tmp_path / f"out{len(extra)}"
-        rc = main(["simulate", "--cycle", str(cyc), "--dt", "0.01", "--out", str(out),
-                   "--no-plots", "--no-compare", "--quiet", "--ice", "map", *extra])
-        err = capsys.readouterr().err
-        assert rc == 2 and "thermal ICE" in err and "--ice thermal" in err, err
-        assert not out.exists()
+    for extra, flag in ((["--start-temp-c", "10"], "--start-temp-c"), (["--hot"], "--hot-start")):
+        for model in (["--ice", "map"], []):  # given, or the default vehicle's own (map)
+            out = tmp_path / f"out{len(extra)}{len(model)}"
+            rc = main(["simulate", "--cycle", str(cyc), "--dt", "0.01", "--out", str(out),
+                       "--no-plots", "--no-compare", "--quiet", *model, *extra])
+            err = capsys.readouterr().err
+            field = flag.removeprefix("--").replace("-", "_")  # the vehicle's model: the field
+            assert rc == 2 and (f"{flag} applies only with" in err
+                                or f"{field} applies only with" in err), err
+            assert "ice_model=thermal" in err or "--ice-model=thermal" in err, err
+            assert not out.exists()

@@ -11,6 +11,7 @@ from dataclasses import dataclass, replace
 import pytest
 
 from realtime_worker.config import DEFAULT_VEHICLE, VEHICLES_DIR, load_vehicle, read_vehicle
+from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.cycles_io import load_cycle
 from realtime_worker.ice_setup import build_simulation, ice_choice
 from realtime_worker.model.cycles import Cycle
@@ -38,7 +39,8 @@ class Run:
 
 def run(vp: VehicleParams, cycle: Cycle, model: str, hot: bool = False,
         cfg_path=CONV) -> Run:
-    choice = ice_choice(read_vehicle(cfg_path), model, hot=hot)
+    choice = ice_choice(read_vehicle(cfg_path),
+                        RunSpec(cycle="nedc", ice_model=model, hot_start=hot))
     sim, link = build_simulation(vp, cycle, DT_S, choice)
     assert link is None
     acc = RunSummary(cycle, DT_S)
@@ -187,8 +189,9 @@ def test_first_5_km_cold_start_penalty_against_published_figure() -> None:
     cyc = load_cycle("nedc").slice(0, 900)
     fuel_5km = []
     for hot in (False, True):
-        choice = ice_choice(read_vehicle(CONV), "thermal", hot=hot,
-                            start_temp_c=None if hot else 20.0)
+        choice = ice_choice(read_vehicle(CONV),
+                            RunSpec(cycle="nedc", ice_model="thermal", hot_start=hot,
+                                    start_temp_c=None if hot else 20.0))
         choice = replace(choice, ambient_k=293.15)
         sim, _ = build_simulation(vp, cyc, DT_S, choice)
         while sim.distance_m < 5000.0 and not sim.finished:
@@ -248,7 +251,8 @@ def test_warm_up_rule_keeps_ice_on_until_coolant_threshold() -> None:
     vp_rule = replace(vp0, strategy=replace(vp0.strategy,
                                             e_drive_min_coolant_temp_k=60.0 + 273.15))
     for vp, expect_warm in ((vp_rule, True), (vp0, False)):
-        choice = ice_choice(read_vehicle(DEFAULT_VEHICLE), "thermal")
+        choice = ice_choice(read_vehicle(DEFAULT_VEHICLE),
+                            RunSpec(cycle="nedc", ice_model="thermal"))
         sim, _ = build_simulation(vp, _steady(30.0, 60.0), DT_S, choice)
         seen = IceOnReason.NONE
         while not sim.finished:

@@ -19,7 +19,7 @@ import yaml  # type: ignore[import-untyped]
 from backend.zenoh_link import ZenohLink
 from realtime_worker import contract as c
 from realtime_worker.zenoh_config import ZenohSettings
-from tests.helpers import free_port, wait_for
+from tests.helpers import free_port, start_args, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 BENCH = "virtual"
@@ -152,8 +152,8 @@ class Rig:
                                   timeout_s=5.0)
 
     def start_run(self, cycle: str, **kw: Any) -> str:
-        args = {"cycle": cycle, "vehicle": VEHICLE, "pace": "accelerated",
-                "speed_factor": 4.0, **kw}
+        args = start_args(cycle, **{"vehicle": VEHICLE, "pace": "accelerated",
+                                    "speed_factor": 4.0, **kw})
         rep = self.call("start", args)
         assert rep.ok, rep.error
         return str(rep.result["run_id"])

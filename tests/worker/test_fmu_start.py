@@ -13,6 +13,7 @@ pytest.importorskip("fmpy")
 pythonfmu_builder = pytest.importorskip("pythonfmu.builder")
 
 from realtime_worker import contract as c  # noqa: E402
+from tests.helpers import start_args  # noqa: E402
 from tests.thermal.test_fmu_ice import (  # noqa: E402
     ETA,
     FMU_SOURCE,
@@ -66,9 +67,9 @@ def test_wrong_fmu_mapping_refused_by_the_start_rpc(rig: Rig, cycle_csv: Path, t
                                                     tmp_path: Path) -> None:
     bad = _mapping(tmp_path, {**GOOD, "inputs": {**GOOD["inputs"], "speed_rad_s": "n_eng"}},
                    "bad.yaml")
-    rep = rig.call("start", {"cycle": str(cycle_csv), "vehicle": VEHICLE,
-                             "ice_model": "fmu", "fmu_path": str(toy_fmu),
-                             "fmu_mapping_path": str(bad)}, timeout_s=20.0)
+    rep = rig.call("start", start_args(cycle_csv, vehicle=VEHICLE, ice_model="fmu",
+                                       fmu_path=str(toy_fmu), fmu_mapping_path=str(bad)),
+                   timeout_s=20.0)
     assert not rep.ok and rep.error is not None
     assert "'n_eng' not in the FMU" in rep.error.message, rep.error.message
     assert not any((rig.data_dir / "runs").glob("*"))  # refused before anything is written
@@ -80,9 +81,9 @@ def test_realtime_pace_probes_the_fmu_and_runs(rig: Rig, cycle_csv: Path, toy_fm
     toy's ~0.1 ms is inside the 400 us budget; the refusal itself is tested in
     tests/thermal/test_fmu_ice.py with a zero budget) and the run goes through."""
     m = _mapping(tmp_path, GOOD)
-    rep = rig.call("start", {"cycle": str(cycle_csv), "vehicle": VEHICLE, "pace": "realtime",
-                             "ice_model": "fmu", "fmu_path": str(toy_fmu),
-                             "fmu_mapping_path": str(m)}, timeout_s=20.0)
+    rep = rig.call("start", start_args(cycle_csv, vehicle=VEHICLE, pace="realtime",
+                                       ice_model="fmu", fmu_path=str(toy_fmu),
+                                       fmu_mapping_path=str(m)), timeout_s=20.0)
     assert rep.ok, rep.error
     run_id = str(rep.result["run_id"])
     st = rig.wait_state(run_id, *DONE, timeout_s=120)

@@ -23,6 +23,7 @@ from realtime_worker import contract as c
 from realtime_worker import recorder, run_setup
 from realtime_worker.model.gearbox import ShiftPhase
 from realtime_worker.model.hev_ecu import HevMode
+from tests.helpers import start_args
 from tests.worker.conftest import inprocess_worker, wait_until
 
 
@@ -43,8 +44,8 @@ def _worker(tmp: Path, events: list[Any] | None = None, **changes: Any) -> Itera
 
 
 def _run(w, cycle: Path, run_id: str, **args: object) -> None:  # type: ignore[no-untyped-def]
-    rep = w.mailbox(c.make_request("start", {"cycle": str(cycle), "vehicle": "golf_gte_p2",
-                                             "run_id": run_id, **args}))
+    rep = w.mailbox(c.make_request("start", start_args(cycle, run_id, vehicle="golf_gte_p2",
+                                                       **args)))
     assert rep.ok, rep.error
     wait_until(lambda: w.last_run is not None and w.last_run.run_id == run_id
                and w._shown.value in ("finished", "aborted", "fault"), 120.0, f"run {run_id}")
@@ -149,8 +150,8 @@ def test_ice_ecu_refusal_over_can_leaves_the_old_value_in_force(
     from realtime_worker.bench.interface import EcuParam
 
     with _worker(tmp_path) as w:
-        rep = w.mailbox(c.make_request("start", {"cycle": str(cycle_csv), "run_id": "ecu",
-                                                 "vehicle": "golf_gte_p2", "pace": "realtime"}))
+        rep = w.mailbox(c.make_request("start", start_args(cycle_csv, "ecu", vehicle="golf_gte_p2",
+                                                           pace="realtime")))
         assert rep.ok, rep.error
         wait_until(lambda: w.run is not None and w.run.link_up and w.run.sim.t_s > 0.5, 30.0,
                    "run with the bench link up")

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from realtime_worker import contract as c
+from tests.helpers import start_args
 from tests.worker.conftest import inprocess_worker, wait_until
 
 LIMIT_S = 1.0
@@ -29,8 +30,8 @@ def test_pause_holds_resumes_and_times_out(tmp_path: Path, cycle_csv: Path,
     w.start()
     try:
         wait_until(lambda: w._t_bench > 2 * LIMIT_S, 30.0, "worker older than the limit")
-        rep = w.mailbox(c.make_request("start", {"cycle": str(cycle_csv), "run_id": "p",
-                                                 "vehicle": "golf_gte_p2", **pace}))
+        rep = w.mailbox(c.make_request("start", start_args(cycle_csv, "p", vehicle="golf_gte_p2",
+                                                           **pace)))
         assert rep.ok, rep.error
         wait_until(lambda: w._shown.value == "running", 30.0, "running")
         time.sleep(0.3)

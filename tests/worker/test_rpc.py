@@ -13,6 +13,7 @@ from asammdf import MDF
 
 from realtime_worker import contract as c
 from realtime_worker.bench_config import load_bench_config
+from tests.helpers import start_args
 from tests.worker.conftest import ROOT, Rig, wait_until, write_cycle
 
 pytestmark = pytest.mark.timeout(300)
@@ -50,24 +51,31 @@ def test_malformed_payload_is_bad_request(r: Rig, method: str) -> None:
 def test_unknown_method_and_wrong_types(r: Rig) -> None:
     rep = r.link.call_raw("virtual", "frobnicate", b"", timeout_s=5.0)
     assert not rep.ok and rep.error is not None and rep.error.code is c.ErrorCode.UNKNOWN_METHOD
-    bad_start = msgpack.packb({"v": 1, "args": {"cycle": 5, "vehicle": "golf_gte_p2"}})
-    rep = r.link.call_raw("virtual", "start", bad_start, timeout_s=5.0)
-    assert rep.error is not None and rep.error.code is c.ErrorCode.BAD_REQUEST
+    for args, field in (({"spec": {"cycle": 5}}, "args.spec.cycle"),
+                        ({"spec": {"cycle": "nedc", "vehicle": "../etc/passwd"}},
+                         "args.spec.vehicle"),
+                        ({"spec": {"cycle": "nedc", "ice_model": "map", "hot_start": True}},
+                         "hot_start applies only with ice_model=thermal")):
+        rep = r.link.call_raw("virtual", "start", msgpack.packb({"v": 1, "args": args}),
+                              timeout_s=5.0)
+        assert rep.error is not None and rep.error.code is c.ErrorCode.BAD_REQUEST, rep
+        assert field in rep.error.message, rep.error.message
     rep = r.link.call_raw("virtual", c.FAULT_METHOD, b"\x01", timeout_s=5.0)
     assert rep.error is not None and rep.error.code is c.ErrorCode.BAD_REQUEST
 
 
 def test_start_refusals_name_the_problem(r: Rig, tmp_path: Path) -> None:
     cases = [
-        ({"cycle": "nedc", "vehicle": "no_such_car"}, "unknown vehicle"),
-        ({"cycle": "nedc", "vehicle": "../etc/passwd"}, "vehicle"),
-        ({"cycle": "no_such_cycle", "vehicle": "golf_gte_p2"}, "unknown cycle"),
-        ({"cycle": "nedc@100:5000", "vehicle": "golf_gte_p2"}, "slice"),
-        ({"cycle": "nedc", "vehicle": "golf_gte_p2", "run_id": "../escape"}, "run id"),
+        (start_args("nedc", vehicle="no_such_car"), "unknown vehicle"),
+        (start_args("no_such_cycle"), "unknown cycle"),
+        (start_args("nedc@100:5000"), "slice"),
+        (start_args("nedc", "../escape"), "run id"),
+        # the vehicle's own ICE model (map) takes no start temperature
+        (start_args("nedc", start_temp_c=10.0), "start_temp_c applies only with ice_model"),
     ]
     bad_csv = tmp_path / "bad.csv"
     bad_csv.write_text("time_s,speed_kmh\n0,0\n1,-5\n")
-    cases.append(({"cycle": str(bad_csv), "vehicle": "golf_gte_p2"}, "negative"))
+    cases.append((start_args(bad_csv), "negative"))
     for args, words in cases:
         refused(r.call("start", args), "cannot start", words)
     assert r.col.last_status().state is c.RunState.IDLE  # type: ignore[union-attr]
@@ -96,7 +104,7 @@ def test_lifecycle_transitions_and_live_params(r: Rig) -> None:
     cyc = write_cycle(r.tmp / "life.csv", duration_s=40).resolve()
     run_id = r.start_run(str(cyc), pace="realtime")
     r.wait_state(run_id, c.RunState.RUNNING)
-    refused(r.call("start", {"cycle": "nedc", "vehicle": "golf_gte_p2"}), "cannot start",
+    refused(r.call("start", start_args("nedc")), "cannot start",
             "running")
     refused(r.call("reset"), "cannot reset", "running")
     refused(r.call("resume"), "cannot resume")

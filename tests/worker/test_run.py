@@ -44,7 +44,7 @@ def test_short_cycle_accelerated_recorded(rig: Rig, cycle_csv: Path) -> None:
     run_id = rig.start_run(str(cycle_csv), pace="accelerated", speed_factor=4.0)
     st = rig.wait_state(run_id, *DONE, timeout_s=120)
     assert st.state is c.RunState.FINISHED, st
-    assert st.progress == pytest.approx(1.0) and st.cycle == str(cycle_csv)
+    assert st.progress == pytest.approx(1.0) and st.cycle == cycle_csv.stem
     data = run_json(rig, run_id)
     assert data["state"] == "finished" and data["reason"].startswith("end of cycle")
     res = data["results"]

@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 
 from realtime_worker import contract as c
+from tests.helpers import start_args
 from tests.worker.conftest import Rig, wait_until, write_cycle
 
 pytestmark = pytest.mark.timeout(240)
@@ -34,8 +35,8 @@ def _default(r: Rig, name: str) -> float:
 def test_stop_at_a_few_percent_and_the_parameter_set(rig: Rig, tmp_path: Path) -> None:
     cyc = write_cycle(tmp_path / "u60.csv", duration_s=60).resolve()
     default = _default(rig, NAME)
-    start = rig.call("start", {"cycle": str(cyc), "vehicle": "golf_gte_p2",
-                               "pace": "accelerated", "speed_factor": 2.0})
+    start = rig.call("start", start_args(cyc, vehicle="golf_gte_p2", pace="accelerated",
+                                         speed_factor=2.0))
     assert start.ok, start.error
     run_id = str(start.result["run_id"])
     # a fresh worker: the run starts from the vehicle's defaults, nothing edited
@@ -67,8 +68,8 @@ def test_stop_at_a_few_percent_and_the_parameter_set(rig: Rig, tmp_path: Path) -
 
     # The edit stays in force for the next run, which records it as edited.
     cyc8 = write_cycle(tmp_path / "u8.csv", duration_s=8).resolve()
-    start = rig.call("start", {"cycle": str(cyc8), "vehicle": "golf_gte_p2",
-                               "pace": "accelerated", "speed_factor": 4.0})
+    start = rig.call("start", start_args(cyc8, vehicle="golf_gte_p2", pace="accelerated",
+                                         speed_factor=4.0))
     assert start.ok, start.error
     run2 = str(start.result["run_id"])
     assert start.result["params"][NAME] == pytest.approx(edit)
@@ -83,7 +84,7 @@ def test_stop_at_a_few_percent_and_the_parameter_set(rig: Rig, tmp_path: Path) -
     # Back to the default (a reset): the next run starts with nothing edited.
     assert rig.call("set_params", {"values": {NAME: default}}).ok
     assert rig.call("reset").ok
-    start = rig.call("start", {"cycle": str(cyc8), "vehicle": "golf_gte_p2",
-                               "pace": "accelerated", "speed_factor": 4.0})
+    start = rig.call("start", start_args(cyc8, vehicle="golf_gte_p2", pace="accelerated",
+                                         speed_factor=4.0))
     assert start.ok and start.result["params_edited"] == {}, start
     rig.wait_state(str(start.result["run_id"]), *DONE)

@@ -137,8 +137,9 @@ def test_telemetry_nan_passes_through() -> None:
 
 
 @pytest.mark.parametrize("req", [
-    c.RpcRequest(c.RpcMethod.START, c.StartArgs("wltc", "p2_demo", c.IceSource.BENCH,
-                                                c.Pace.ACCELERATED, 10.0, "r-9"), "alice"),
+    c.RpcRequest(c.RpcMethod.START, c.StartArgs(c.RunSpec(
+        cycle="wltc", vehicle="p2_demo", ice_source=c.IceSource.BENCH, pace=c.Pace.ACCELERATED,
+        speed_factor=10.0), "r-9"), "alice"),
     c.RpcRequest(c.RpcMethod.PAUSE, c.NoArgs()),
     c.RpcRequest(c.RpcMethod.RESUME, c.NoArgs()),
     c.RpcRequest(c.RpcMethod.STOP, c.StopArgs("operator")),
@@ -154,8 +155,9 @@ def test_request_round_trip(req: c.RpcRequest) -> None:
 
 
 def test_start_defaults_and_empty_payload() -> None:
-    r = c.make_request("start", {"cycle": "nedc", "vehicle": "v"})
-    assert r.args == c.StartArgs("nedc", "v", c.IceSource.SIMULATED, c.Pace.REALTIME, 1.0, None)
+    r = c.make_request("start", {"spec": {"cycle": "nedc", "vehicle": "v"}})
+    assert r.args == c.StartArgs(c.RunSpec(cycle="nedc", vehicle="v", ice_source="simulated",
+                                           pace="realtime", speed_factor=1.0), None, None)
     assert c.decode_request("pause", b"") == c.RpcRequest(c.RpcMethod.PAUSE, c.NoArgs())
 
 
@@ -280,11 +282,15 @@ def test_schema_strict() -> None:
 
 
 @pytest.mark.parametrize(("method", "args", "message"), [
-    ("start", {"vehicle": "v"}, r"rpc start args: missing field 'cycle'"),
-    ("start", {"cycle": 3, "vehicle": "v"}, r"rpc start args.cycle: expected str"),
-    ("start", {"cycle": "c", "vehicle": "v", "pace": "warp"}, r"args.pace: 'warp' is not one"),
-    ("start", {"cycle": "c", "vehicle": "v", "speed_factor": 0}, r"speed_factor: 0 outside"),
-    ("start", {"cycle": "c", "vehicle": "v", "ice_source": "fmu"}, r"args.ice_source: 'fmu'"),
+    ("start", {"run_id": "r"}, r"rpc start args: missing field 'spec'"),
+    ("start", {"spec": {"vehicle": "v"}}, r"rpc start args.spec.cycle: Field required"),
+    ("start", {"spec": {"cycle": 3}}, r"rpc start args.spec.cycle: Input should be a valid str"),
+    ("start", {"spec": {"cycle": "c", "pace": "warp"}}, r"args.spec.pace: Input should be 'real"),
+    ("start", {"spec": {"cycle": "c", "pace": "accelerated", "speed_factor": 0}},
+     r"args.spec.speed_factor: Input should be greater than or equal to 0.001"),
+    ("start", {"spec": {"cycle": "c", "ice_source": "fmu"}}, r"args.spec.ice_source: Input"),
+    ("start", {"spec": {"cycle": "c", "turbo": True}}, r"args.spec.turbo: unknown field"),
+    ("start", {"spec": {"cycle": "c"}, "cycle_file": 1}, r"args.cycle_file: expected str"),
     ("pause", {"now": True}, r"rpc pause args: unknown field\(s\) now"),
     ("stop", {"reason": 5}, r"rpc stop args.reason: expected str"),
     ("get_params", {"names": "soc"}, r"rpc get_params args.names: expected list of str"),

@@ -21,8 +21,8 @@ from realtime_worker.zenoh_config import build_config
 from .conftest import SCHEMA, wait_until, worker_settings
 
 GOOD_ARGS: dict[str, dict[str, Any]] = {
-    "start": {"cycle": "wltc_class3b", "vehicle": "p2_demo", "pace": "accelerated",
-              "speed_factor": 10.0},
+    "start": {"spec": {"cycle": "wltc_class3b", "vehicle": "p2_demo", "pace": "accelerated",
+                       "speed_factor": 10.0}},
     "pause": {}, "resume": {}, "reset": {},
     "stop": {"reason": "operator"}, "abort": {"reason": "test"},
     "get_params": {"names": ["soc_target"]},
@@ -30,7 +30,7 @@ GOOD_ARGS: dict[str, dict[str, Any]] = {
 }
 # Wrong types for every method (checked by the worker, not only by the sender).
 BAD_ARGS: dict[str, tuple[dict[str, Any], str]] = {
-    "start": ({"cycle": 42, "vehicle": "v"}, "args.cycle: expected str"),
+    "start": ({"spec": {"cycle": 42, "vehicle": "v"}}, "args.spec.cycle: Input should be a"),
     "pause": ({"now": 1}, r"unknown field\(s\) now"),
     "resume": ({"at_s": 3.0}, r"unknown field\(s\) at_s"),
     "reset": ({"hard": True}, r"unknown field\(s\) hard"),

@@ -61,9 +61,9 @@ def test_worker_process_kill_goes_offline(link: ZenohLink, backend_port: int,
     assert link.get_schema("proc1", 2.0) == SCHEMA
     rep = link.call("proc1", "get_params", {}, timeout_s=2.0)
     assert rep.ok and rep.result == {"soc_target": 0.6, "driver_kp": 2.0, "gearbox": "dct"}
-    rep = link.call("proc1", "start", {"cycle": "nedc", "vehicle": "v"}, timeout_s=2.0)
+    rep = link.call("proc1", "start", {"spec": {"cycle": "nedc"}}, timeout_s=2.0)
     assert rep == c.reply_ok({"state": "running"})
-    rep = link.call("proc1", "start", {"cycle": "nedc", "vehicle": "v"}, timeout_s=2.0)
+    rep = link.call("proc1", "start", {"spec": {"cycle": "nedc"}}, timeout_s=2.0)
     assert rep.error is not None and rep.error.code == c.ErrorCode.REFUSED
     wait_until(lambda: any(e.kind is c.EventKind.TRANSITION for e in events), 5, "event")
     wait_until(lambda: statuses[-1].state is c.RunState.RUNNING, 5, "running status")
