@@ -1,8 +1,8 @@
-"""A thermal-ICE cold start from the console (issue 6), in Debian's chromium against the real
-backend + the REAL worker: the ICE model and start fields show only where they apply, a bad
-start temperature is refused before sending, a cold start at 10 degC fills the coolant tile
-with a number near 10 degC, and the run line and the history name the ICE model and start
-and show the thermal KPIs with units."""
+"""A thermal-ICE cold start from the console, in Debian's chromium against the real backend +
+the REAL worker: the ICE model and start fields (from the RunSpec's schema) show only where
+they apply, a bad start temperature is refused before sending, a cold start at 10 degC fills
+the coolant tile with a number near 10 degC, and the run line and the history name the ICE
+model and start and show the thermal KPIs with units."""
 
 from __future__ import annotations
 
@@ -38,29 +38,30 @@ def test_thermal_cold_start_at_10c_from_the_console(page: Any, stack: Stack) -> 
     expect(page.locator("#btn-start")).to_be_enabled(timeout=15_000)
     runs_before = stack.api("otto").get("/api/runs").json()["total"]
     model = page.get_by_label("ICE model", exact=True)
-    start = page.get_by_label("Start", exact=True)
+    hot = page.get_by_label("Hot start", exact=True)
     temp = page.get_by_label("Start temperature (°C)", exact=True)
     # only what applies is shown: no start choice for the vehicle default, no model for the
     # bench engine, no temperature for a hot start
+    model.select_option("")
     expect(model).to_be_visible()
-    expect(start).to_be_hidden()
+    expect(hot).to_be_hidden()
     page.get_by_label("ICE source", exact=True).select_option("bench")
     expect(model).to_be_hidden()
     page.get_by_label("ICE source", exact=True).select_option("simulated")
     model.select_option("thermal")
-    expect(start).to_be_visible()
-    expect(temp).to_have_value("23")
-    start.select_option("hot")
+    expect(hot).to_be_visible()
+    expect(temp).to_be_visible()
+    hot.check()
     expect(temp).to_be_hidden()
     expect(page.locator("#why-start")).to_contain_text("thermal ICE · hot start")
-    start.select_option("cold")
+    hot.uncheck()
     page.get_by_label("Cycle", exact=True).select_option(SHORT_CYCLE)
     page.get_by_label("Pace", exact=True).select_option("accelerated")
     page.get_by_label("Speed factor", exact=True).fill("4")
     # out of range: refused in the browser, naming the range; nothing started
     temp.fill("200")
     page.get_by_role("button", name="Start run").click()
-    expect(page.locator("#toast")).to_contain_text("−40 to 120 °C")
+    expect(page.locator("#toast")).to_contain_text("from -40 to 120")
     assert stack.api("otto").get("/api/runs").json()["total"] == runs_before
     temp.fill("10")
     expect(page.locator("#why-start")).to_contain_text(LABEL)
@@ -77,7 +78,8 @@ def test_thermal_cold_start_at_10c_from_the_console(page: Any, stack: Stack) -> 
     expect(page.locator("#state .badge")).to_have_text("finished", timeout=60_000)
     run_id = str(stack.api("otto").get(f"/api/benches/{stack.bench}").json()["status"]["run_id"])
     run = stack.api("otto").get(f"/api/runs/{run_id}").json()
-    assert (run["ice_model"], run["start_temp_c"], run["hot_start"]) == ("thermal", 10.0, False)
+    spec = run["spec"]
+    assert (run["ice_model"], spec["start_temp_c"], spec["hot_start"]) == ("thermal", 10.0, None)
     # history: the ICE model and start by the vehicle, the thermal KPIs with units
     page.get_by_role("link", name="History").click()
     row = page.locator(f'#runs tbody tr[data-run="{run_id}"]')
