@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pyarrow.parquet as pq
+import pytest
 
 from realtime_worker.model.simulation import CHANNELS
 
@@ -81,3 +82,41 @@ def test_simulate_takes_a_vehicle_name_and_lists_the_known_ones(tmp_path: Path) 
     assert r.returncode == 0, r.stderr
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["topology"] == \
         "conventional"
+
+
+def test_spec_flags_are_made_from_the_runspec_fields() -> None:
+    """One flag per RunSpec field the offline runner uses, with the field's choices and help."""
+    import argparse
+
+    from realtime_worker.__main__ import NOT_OFFLINE, add_spec_flags
+    from realtime_worker.contract import IceModel, RunSpec
+
+    ap = argparse.ArgumentParser()
+    add_spec_flags(ap)
+    flags = {a.dest: a for a in ap._actions if a.dest != "help"}
+    assert set(flags) == set(RunSpec.model_fields) - set(NOT_OFFLINE)
+    assert flags["ice_model"].choices == [m.value for m in IceModel]
+    assert flags["start_temp_c"].type is float and flags["cycle"].required
+    assert flags["hot_start"].option_strings == ["--hot-start", "--hot"]
+    assert flags["start_temp_c"].help == RunSpec.model_fields["start_temp_c"].description
+
+
+def test_simulate_runs_a_spec_from_flags_and_names_the_flag_in_errors(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    r = _run("--cycle", "nedc@0:30", "--ice-model", "thermal", "--start-temp-c", "5",
+             "--params", "soc_edrive_min=0.6", "--dt", "0.01", "--out", str(out), "--quiet",
+             "--no-plots", "--no-compare")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert (s["cycle"], s["ice_model"], s["duration_s"]) == ("nedc@0:30", "thermal", 30.0)
+    assert s["coolant_temp_end_c"] == pytest.approx(5.0, abs=5.0)  # 30 s from a 5 degC soak
+    for args, text in (
+            (["--ice", "thermal", "--start-temp-c", "200"],
+             "--start-temp-c: Input should be less than or equal to 120"),
+            (["--ice", "thermal", "--hot", "--start-temp-c", "5"],
+             "--start-temp-c applies only with --hot-start=false (got --hot-start=true)"),
+            (["--params", "no_such_param=1"], "params: no_such_param: unknown"),
+            (["--params", "soc_edrive_min"], "give NAME=VALUE")):
+        r = _run("--cycle", "nedc@0:5", "--out", str(tmp_path / "bad"), "--quiet", *args)
+        assert r.returncode == 2 and text in r.stderr, (args, r.stderr)
+        assert "Traceback" not in r.stderr and not (tmp_path / "bad").exists()
