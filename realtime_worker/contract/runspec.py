@@ -94,7 +94,7 @@ class RunSpec(BaseModel):
 
     cycle: str = Field(pattern=CYCLE_PATTERN, description=(
         "a library or uploaded cycle by name; name@start:end (s) drives that slice of it"),
-        json_schema_extra={"x-options": "cycles"})
+        examples=["nedc"], json_schema_extra={"x-options": "cycles"})
     vehicle: str = Field(DEFAULT_VEHICLE, pattern=VEHICLE_PATTERN,
                          description="a vehicle of configs/vehicles/ by name",
                          json_schema_extra={"x-options": "vehicles"})
