@@ -13,7 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ._codec import VERSION, ContractError, ParamValue, Reader, pack, param_value, unpack
-from .rpc import Pace
+from .runspec import Pace
 
 
 class RunState(StrEnum):
