@@ -24,9 +24,6 @@ from realtime_worker.serve import add_parser as add_serve_parser
 
 # RunSpec fields the offline runner has no use for: it simulates the ICE, as fast as it goes
 NOT_OFFLINE = ("ice_source", "pace", "speed_factor")
-# Earlier names of spec flags, still accepted
-ALIASES = {"ice_model": ["--ice"], "fmu_path": ["--fmu"], "fmu_mapping_path": ["--fmu-mapping"],
-           "hot_start": ["--hot"]}
 
 
 def _flag(name: str) -> str:
@@ -70,7 +67,9 @@ def add_spec_flags(ap: argparse.ArgumentParser) -> None:
             opts.update(action="append", type=_param, metavar="NAME=VALUE")
         elif kind in (int, float):
             opts["type"] = kind
-        ap.add_argument(_flag(name), *ALIASES.get(name, []), **opts)
+        extra = f.json_schema_extra if isinstance(f.json_schema_extra, dict) else {}
+        aliases = extra.get("x-cli-aliases", [])  # the flag's earlier names, still accepted
+        ap.add_argument(_flag(name), *(aliases if isinstance(aliases, list) else []), **opts)
 
 
 def spec_from_args(args: argparse.Namespace) -> tuple[RunSpec, Path | None, Path | None]:

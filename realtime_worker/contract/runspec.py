@@ -2,7 +2,8 @@
 
 The backend takes it as the body of a run start (and serves its JSON Schema, from which the
 console builds its start form), stores it as one JSON document per run, and sends it in the
-worker's start request; the offline CLI makes one flag per field. A value that breaks a rule
+worker's start request; the offline CLI makes one flag per field (``x-cli-aliases``: earlier
+names of the flag). A value that breaks a rule
 raises ``pydantic.ValidationError`` (a ``ValueError``); :func:`spec_problem` turns it into one
 line naming every field and its problem.
 
@@ -105,16 +106,18 @@ class RunSpec(BaseModel):
     ice_model: IceModel | None = Field(None, strict=False, title="ICE model", description=(
         "the simulated ICE; null = the vehicle's own"), json_schema_extra={
         "x-labels": {"map": "map", "thermal": "thermal (cold/hot start)", "fmu": "FMU"},
-        "x-null": "vehicle default"})
+        "x-null": "vehicle default", "x-cli-aliases": ["--ice"]})
     hot_start: bool | None = Field(None, title="Hot start", description=(
-        "start warmed up (the thermal model's warmed-up state); null = the vehicle's own"))
+        "start warmed up (the thermal model's warmed-up state); null = the vehicle's own"),
+        json_schema_extra={"x-cli-aliases": ["--hot"]})
     start_temp_c: StartTempC | None = Field(None, title="Start temperature (°C)", description=(
         f"cold start: soak of the whole engine, {START_TEMP_C_MIN:g}..{START_TEMP_C_MAX:g} "
         "degC; null = the vehicle's (else the ambient)"))
     fmu_path: WorkerPath | None = Field(None, title="FMU file", description=(
-        "the FMU, a path on the worker's machine"))
+        "the FMU, a path on the worker's machine"), json_schema_extra={"x-cli-aliases": ["--fmu"]})
     fmu_mapping_path: WorkerPath | None = Field(None, title="FMU mapping", description=(
-        "the FMU's mapping YAML, a path on the worker's machine"))
+        "the FMU's mapping YAML, a path on the worker's machine"),
+        json_schema_extra={"x-cli-aliases": ["--fmu-mapping"]})
     pace: Pace = Field(Pace.REALTIME, strict=False, json_schema_extra={"x-labels": {
         "realtime": "real time", "accelerated": "accelerated (virtual bench only)",
         "offline": "offline, as fast as possible (virtual bench only)"}})
