@@ -13,7 +13,7 @@ import sys
 import types
 from enum import StrEnum
 from pathlib import Path
-from typing import Any, Union, get_args, get_origin
+from typing import Annotated, Any, Union, get_args, get_origin
 
 from realtime_worker.config import VehicleConfigError
 from realtime_worker.contract.runspec import RunSpec, parse_spec
@@ -31,10 +31,13 @@ def _flag(name: str) -> str:
 
 
 def _base(annotation: Any) -> Any:
-    """``X | None`` -> X."""
+    """``X | None`` and ``Annotated[X, ...]`` -> X."""
     if get_origin(annotation) in (Union, types.UnionType):
         args = [a for a in get_args(annotation) if a is not type(None)]
-        return args[0] if len(args) == 1 else annotation
+        if len(args) == 1:
+            return _base(args[0])
+    if get_origin(annotation) is Annotated:
+        return _base(get_args(annotation)[0])
     return annotation
 
 

@@ -83,13 +83,16 @@ def test_what_asks_for_nothing_is_fine_anywhere() -> None:
     # false, null and the default ask for nothing: no rule applies to them
     assert RunSpec(cycle="nedc", ice_source="bench", hot_start=False, speed_factor=1.0)
     # a null ice_model is the vehicle's own: decided once the vehicle is known
-    s = RunSpec(cycle="nedc", start_temp_c=10.0, fmu_path="/x.fmu")
+    s = RunSpec(cycle="nedc", start_temp_c=10.0)
     assert s.for_vehicle("thermal").start_temp_c == 10.0
     with pytest.raises(ValueError, match=r"with the vehicle's own ICE model \(map\): "
                        r"start_temp_c applies only with ice_model=thermal"):
         s.for_vehicle("map")
-    assert s.for_vehicle("fmu").fmu_path == "/x.fmu" and RunSpec(
-        cycle="nedc", ice_model="map").for_vehicle("thermal").ice_model is IceModel.MAP
+    fmu = RunSpec(cycle="nedc", fmu_path="/x.fmu")
+    assert fmu.for_vehicle("fmu").fmu_path == "/x.fmu"
+    with pytest.raises(ValueError, match="fmu_path applies only with ice_model=fmu"):
+        fmu.for_vehicle("thermal")
+    assert RunSpec(cycle="nedc", ice_model="map").for_vehicle("thermal").ice_model is IceModel.MAP
 
 
 @pytest.mark.parametrize(("temp", "ok"), [(-40.0, True), (120.0, True), (-40.01, False),
