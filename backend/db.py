@@ -119,9 +119,9 @@ MIGRATIONS: tuple[str, ...] = (
     """
     ALTER TABLE users ADD COLUMN disabled_at REAL;
     """,
-    # 6: what a run is, as one JSON document: the RunSpec (realtime_worker/contract/runspec.py)
-    # with null and default values left out, made from the columns that held it; a hot_start
-    # of 0 was "not asked for" (null), the speed factor of an accelerated run is in its results
+    # 6: what a run is, as one JSON document: the RunSpec (realtime_worker/contract/runspec.py),
+    # made from the columns that held it (null values left out); a hot_start of 0 was "not
+    # asked for" (null), the speed factor of an accelerated run is in its results
     """
     ALTER TABLE runs ADD COLUMN spec_json TEXT;
     UPDATE runs SET spec_json = json_patch(

@@ -115,7 +115,7 @@ def test_unknown_bench_and_cycle(backend: Backend) -> None:
     assert r.status_code == 404 and "unknown vehicle" in r.text
     r = c.post("/api/benches/b1/runs", headers=backend.operator,
                json={"cycle": "nedc", "vehicle": "../../etc/passwd"})
-    assert r.status_code == 400
+    assert r.status_code == 422 and ["body", "vehicle"] in [e["loc"] for e in r.json()["detail"]]
     names = [v["name"] for v in c.get("/api/vehicles", headers=backend.viewer).json()]
     assert "golf_gte_p2" in names
     r = c.post("/api/benches/B%20AD/runs", headers=backend.operator, json={"cycle": "nedc"})

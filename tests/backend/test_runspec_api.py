@@ -128,7 +128,8 @@ def test_runs_of_the_old_schema_migrate_into_the_spec_column(tmp_path: Path) -> 
         assert run is not None and run.spec == RunSpec.model_validate(spec), (i, run)
         stored = db.connect().execute("SELECT spec_json FROM runs WHERE id = ?",
                                       (f"r{i}",)).fetchone()[0]
-        assert json.loads(stored) == spec
+        doc = json.loads(stored)  # the spec's values, no nulls
+        assert doc.items() >= spec.items() and None not in doc.values(), doc
     assert repo.get_run("r1").ice_model == "thermal"  # type: ignore[union-attr]
     assert repo.get_run("r0").ice_model is None  # type: ignore[union-attr]
     total, runs = repo.list_runs(bench=None, status=None, cycle="nedc", limit=10, offset=0)
