@@ -158,8 +158,9 @@ class RunSpec(BaseModel):
 
     def for_vehicle(self, ice_model: str) -> RunSpec:
         """This spec with the vehicle's ICE model where it leaves the choice to the vehicle,
-        checked again by the same rules; raises ValueError naming the field."""
-        if self.ice_model is not None:
+        checked again by the same rules; raises ValueError naming the field. The bench's engine
+        takes no model."""
+        if self.ice_model is not None or self.ice_source is IceSource.BENCH:
             return self
         return parse_spec({**self.model_dump(), "ice_model": IceModel(ice_model)},
                           f"with the vehicle's own ICE model ({ice_model})")

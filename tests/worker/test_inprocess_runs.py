@@ -44,8 +44,8 @@ def _worker(tmp: Path, events: list[Any] | None = None, **changes: Any) -> Itera
 
 
 def _run(w, cycle: Path, run_id: str, **args: object) -> None:  # type: ignore[no-untyped-def]
-    rep = w.mailbox(c.make_request("start", start_args(cycle, run_id, vehicle="golf_gte_p2",
-                                                       **args)))
+    rep = w.mailbox(c.make_request("start", start_args(cycle, run_id,
+                                                       **{"vehicle": "golf_gte_p2", **args})))
     assert rep.ok, rep.error
     wait_until(lambda: w.last_run is not None and w.last_run.run_id == run_id
                and w._shown.value in ("finished", "aborted", "fault"), 120.0, f"run {run_id}")

@@ -8,6 +8,7 @@ import pytest
 from asammdf import MDF
 
 from realtime_worker import contract as c
+from tests.helpers import start_args
 from tests.worker.conftest import Rig
 from tests.worker.test_run import DONE, run_json
 
@@ -36,9 +37,8 @@ def test_thermal_ice_run_through_the_worker(rig: Rig, cycle_csv: Path) -> None:
 
 
 def test_missing_fmu_refused_by_the_start_rpc(rig: Rig, cycle_csv: Path) -> None:
-    rep = rig.call("start", {"cycle": str(cycle_csv), "vehicle": "golf_gte_p2",
-                             "ice_model": "fmu", "fmu_path": "/nope.fmu",
-                             "fmu_mapping_path": "/nope.yaml"})
+    rep = rig.call("start", start_args(cycle_csv, vehicle="golf_gte_p2", ice_model="fmu",
+                                       fmu_path="/nope.fmu", fmu_mapping_path="/nope.yaml"))
     assert not rep.ok and rep.error is not None
     assert "/nope.fmu" in rep.error.message and "does not exist" in rep.error.message, \
         rep.error.message

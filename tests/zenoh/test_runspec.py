@@ -160,3 +160,8 @@ def test_the_vehicle_file_start_condition_follows_the_same_rules() -> None:
     d["ice"]["model"] = "steam"
     with pytest.raises(VehicleConfigError, match="ice.model"):
         parse_vehicle(d)
+
+
+def test_the_bench_engine_takes_no_vehicle_model() -> None:
+    s = RunSpec(cycle="nedc", ice_source="bench")
+    assert s.for_vehicle("thermal") is s and s.ice_model is None
