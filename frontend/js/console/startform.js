@@ -16,7 +16,8 @@ export function fieldKind(schema, prop) {
   const alts = (prop.anyOf || [prop]).map(resolve);
   const main = { ...resolve(prop), ...(alts.find((t) => t.type !== "null") || {}) };
   return { type: main.enum ? "enum" : main.type, values: main.enum || null, min: main.minimum,
-    max: main.maximum, nullable: alts.some((t) => t.type === "null") };
+    max: main.maximum, nullable: alts.some((t) => t.type === "null"),
+    title: prop.title || main.title };  // an enum's title may be its definition's only
 }
 
 function optionsFor(prop, kind, lists) {
@@ -65,7 +66,7 @@ export function startForm(schema, lists, onChange) {
       update();
       onChange();
     });
-    fields[name] = { input, prop, kind, wrap: field(prop.title || name, input, prop.description) };
+    fields[name] = { input, prop, kind, wrap: field(kind.title || name, input, prop.description) };
   }
 
   // The field's value as the request spells it; null when it asks for nothing.
@@ -91,7 +92,7 @@ export function startForm(schema, lists, onChange) {
       const v = value(name);
       if (!applies(name) || v === null || v === false) continue;
       if (typeof v === "number" && (!Number.isFinite(v) || !f.input.checkValidity())) {
-        throw new Error(`${f.prop.title || name} ${f.input.value}: give a number from ${f.kind.min} to ${f.kind.max}`);
+        throw new Error(`${f.kind.title || name} ${f.input.value}: give a number from ${f.kind.min} to ${f.kind.max}`);
       }
       out[name] = v;
     }
