@@ -104,15 +104,15 @@ class RunSpec(BaseModel):
                                       "simulated": "simulated (ICE model)",
                                       "bench": "bench (real engine)"}})
     ice_model: IceModel | None = Field(None, strict=False, title="ICE model", description=(
-        "the simulated ICE; null = the vehicle's own"), json_schema_extra={
+        "the simulated ICE; left out: the vehicle's own"), json_schema_extra={
         "x-labels": {"map": "map", "thermal": "thermal (cold/hot start)", "fmu": "FMU"},
         "x-null": "vehicle default", "x-cli-aliases": ["--ice"]})
     hot_start: bool | None = Field(None, title="Hot start", description=(
-        "start warmed up (the thermal model's warmed-up state); null = the vehicle's own"),
+        "start warmed up (the thermal model's warmed-up state); left out: the vehicle's own"),
         json_schema_extra={"x-cli-aliases": ["--hot"]})
     start_temp_c: StartTempC | None = Field(None, title="Start temperature (°C)", description=(
         f"cold start: soak of the whole engine, {START_TEMP_C_MIN:g}..{START_TEMP_C_MAX:g} "
-        "degC; null = the vehicle's (else the ambient)"))
+        "degC; left out: the vehicle's (else the ambient)"))
     fmu_path: WorkerPath | None = Field(None, title="FMU file", description=(
         "the FMU, a path on the worker's machine"), json_schema_extra={"x-cli-aliases": ["--fmu"]})
     fmu_mapping_path: WorkerPath | None = Field(None, title="FMU mapping", description=(

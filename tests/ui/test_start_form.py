@@ -23,7 +23,9 @@ def _options(page: Any, select_id: str) -> list[str]:
 
 
 def _save(page: Any, name: str, **kw: Any) -> None:
-    shot(page, name, **kw)
+    """A screenshot of the page (or of one element) into test-artifacts/ui/ and the notes."""
+    if hasattr(page, "goto"):
+        shot(page, name, **kw)
     try:
         page.screenshot(path=f"{SHOTS}/i13-runspec-{name}.png", **kw)
     except OSError:  # the notes folder is this machine's, not the project's
@@ -67,6 +69,10 @@ def test_start_form_from_the_schema_and_a_run_with_its_spec(page: Any, stack: St
     expect(temp).to_be_visible()
     page.get_by_label("Pace", exact=True).select_option("realtime")
     expect(page.get_by_label("Speed factor", exact=True)).to_be_hidden()
+    temp.fill("10")
+    card = page.locator('section[aria-labelledby="start-title"]')
+    card.scroll_into_view_if_needed()
+    _save(card, "start-form-thermal")
     # out of the schema's bounds: refused in the browser, naming the field and its range
     temp.fill("200")
     page.get_by_role("button", name="Start run").click()
