@@ -41,6 +41,7 @@ def test_start_form_from_the_schema_and_a_run_with_its_spec(page: Any, stack: St
     if stack.bench_state() != "idle" and page.locator("#btn-reset").is_enabled():
         page.locator("#btn-reset").click()
     expect(page.locator("#btn-start")).to_be_enabled(timeout=15_000)
+    runs_before = stack.api("otto").get("/api/runs").json()["total"]
     # enum fields: exactly the schema's values (a nullable one first offers "the default")
     assert _options(page, "pace") == [p.value for p in Pace]
     assert _options(page, "ice-source") == [s.value for s in IceSource]
@@ -78,7 +79,7 @@ def test_start_form_from_the_schema_and_a_run_with_its_spec(page: Any, stack: St
     page.get_by_role("button", name="Start run").click()
     expect(page.locator("#toast")).to_contain_text("Start temperature (°C) 200: give a number "
                                                    "from -40 to 120")
-    assert stack.api("otto").get("/api/runs").json()["total"] == 0
+    assert stack.api("otto").get("/api/runs").json()["total"] == runs_before
     temp.fill("")
     model.select_option("map")
     page.get_by_label("Cycle", exact=True).select_option(SHORT_CYCLE)
