@@ -71,8 +71,9 @@ def add_spec_flags(ap: argparse.ArgumentParser) -> None:
         elif kind in (int, float):
             opts["type"] = kind
         extra = f.json_schema_extra if isinstance(f.json_schema_extra, dict) else {}
-        aliases = extra.get("x-cli-aliases", [])  # the flag's earlier names, still accepted
-        ap.add_argument(_flag(name), *(aliases if isinstance(aliases, list) else []), **opts)
+        aliases = extra.get("x-cli-aliases")  # the flag's earlier names, still accepted
+        names = [str(x) for x in aliases] if isinstance(aliases, list) else []
+        ap.add_argument(_flag(name), *names, **opts)
 
 
 def spec_from_args(args: argparse.Namespace) -> tuple[RunSpec, Path | None, Path | None]:
