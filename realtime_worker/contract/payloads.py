@@ -14,7 +14,7 @@ import numpy.typing as npt
 
 from ._codec import VERSION, ContractError, ParamValue, Reader, pack, param_value, unpack
 from .keys import RpcMethod
-from .rpc import Pace
+from .runspec import Pace
 
 
 class RunState(StrEnum):

@@ -9,31 +9,11 @@ from typing import Any, Final, TypeAlias
 
 from ._codec import VERSION, ContractError, ParamValue, Reader, pack, param_value, unpack
 from .keys import RpcMethod, parse_method
+from .runspec import RunSpec, parse_spec
 
 MAX_RPC_BYTES: Final = 64 * 1024  # a request is a few hundred bytes; refuse anything absurd
 # An uploaded cycle travels in its start request as CSV text (a 24 h cycle at 1 Hz is ~1.5 MB)
 MAX_CYCLE_CSV_BYTES: Final = 4 * 1024 * 1024
-
-
-class IceSource(StrEnum):
-    SIMULATED = "simulated"
-    BENCH = "bench"
-
-
-class IceModel(StrEnum):
-    """Simulated ICE model of a run (issue 6); ignored with IceSource.BENCH."""
-
-    MAP = "map"
-    THERMAL = "thermal"
-    FMU = "fmu"
-
-
-class Pace(StrEnum):
-    """Pacing of a run (and of the worker's loop); all three run the same step."""
-
-    REALTIME = "realtime"  # 1 x wall clock, required with a hardware bench
-    ACCELERATED = "accelerated"  # k x wall clock, virtual bench only
-    OFFLINE = "offline"  # unpaced, as fast as possible
 
 
 class ErrorCode(StrEnum):
@@ -45,9 +25,6 @@ class ErrorCode(StrEnum):
     INTERNAL = "internal"  # a bug on the replying side; the message says what
 
 
-
-
-
 @dataclass(frozen=True, slots=True)
 class NoArgs:
     """pause, resume, reset."""
@@ -55,26 +32,12 @@ class NoArgs:
 
 @dataclass(frozen=True, slots=True)
 class StartArgs:
-    cycle: str
-    vehicle: str
-    ice_source: IceSource = IceSource.SIMULATED
-    pace: Pace = Pace.REALTIME
-    speed_factor: float = 1.0  # only for Pace.ACCELERATED
+    spec: RunSpec
     run_id: str | None = None  # the backend may choose it; the worker makes one otherwise
-    # ICE model choice (issue 6). Optional and additive: None = the vehicle config's choice;
-    # a None field is left out of the payload, so older peers see the same bytes as before.
-    ice_model: IceModel | None = None
-    fmu_path: str | None = None  # worker-side paths, for IceModel.FMU
-    fmu_mapping_path: str | None = None
-    start_temp_c: float | None = None  # cold-start soak temperature
-    hot_start: bool | None = None
-    # An uploaded cycle's CSV text (``cycle`` is then its name); None: ``cycle`` is built in.
-    # The worker parses it with its own cycle reader; no path to a file crosses the wire.
+    # An uploaded cycle's CSV text (``spec.cycle`` is then its name); None: the worker's
+    # library holds the cycle. The worker parses it with its own cycle reader; no path to a
+    # file crosses the wire.
     cycle_csv: str | None = None
-
-
-_START_OPTIONAL = ("ice_model", "fmu_path", "fmu_mapping_path", "start_temp_c", "hot_start",
-                   "cycle_csv")
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,12 +74,9 @@ def encode_request(req: RpcRequest) -> bytes:
         case NoArgs():
             args = {}
         case StartArgs():
-            args = {"cycle": a.cycle, "vehicle": a.vehicle, "ice_source": a.ice_source.value,
-                    "pace": a.pace.value, "speed_factor": a.speed_factor, "run_id": a.run_id}
-            for k in _START_OPTIONAL:
-                v = getattr(a, k)
-                if v is not None:
-                    args[k] = v.value if isinstance(v, IceModel) else v
+            args = {"spec": a.spec.stored(), "run_id": a.run_id}
+            if a.cycle_csv is not None:
+                args["cycle_csv"] = a.cycle_csv
         case StopArgs():
             args = {"reason": a.reason}
         case GetParamsArgs():
@@ -134,23 +94,12 @@ def _args_for(method: RpcMethod, args: dict[str, Any]) -> RpcArgs:
         case RpcMethod.PAUSE | RpcMethod.RESUME | RpcMethod.RESET:
             out = NoArgs()
         case RpcMethod.START:
-            out = StartArgs(
-                cycle=r.str_("cycle"), vehicle=r.str_("vehicle"),
-                ice_source=r.enum("ice_source", IceSource) if r.has("ice_source")
-                else IceSource.SIMULATED,
-                pace=r.enum("pace", Pace) if r.has("pace") else Pace.REALTIME,
-                speed_factor=r.float_("speed_factor", 1e-3, 1e4) if r.has("speed_factor")
-                else 1.0,
-                run_id=r.str_("run_id", True) if r.has("run_id") else None,
-                ice_model=r.enum("ice_model", IceModel) if r.has("ice_model") else None,
-                fmu_path=r.str_("fmu_path", True) if r.has("fmu_path") else None,
-                fmu_mapping_path=r.str_("fmu_mapping_path", True)
-                if r.has("fmu_mapping_path") else None,
-                start_temp_c=r.float_("start_temp_c", -40.0, 120.0)
-                if r.has("start_temp_c") else None,
-                hot_start=r.bool_("hot_start") if r.has("hot_start") else None,
-                cycle_csv=r.str_("cycle_csv", True) if r.has("cycle_csv") else None,
-            )
+            try:
+                spec = parse_spec(r.map_("spec"), f"{r.what}.spec")
+            except ValueError as exc:
+                raise ContractError(str(exc)) from None
+            out = StartArgs(spec, r.str_("run_id", True) if r.has("run_id") else None,
+                            r.str_("cycle_csv", True) if r.has("cycle_csv") else None)
             if out.cycle_csv is not None and len(out.cycle_csv.encode()) > MAX_CYCLE_CSV_BYTES:
                 raise ContractError(f"rpc start args.cycle_csv: more than {MAX_CYCLE_CSV_BYTES} "
                                     "bytes")

@@ -64,7 +64,7 @@ def finish_run(r: RunCtx, snap: LoopStatsSnapshot, wall_s: float, params: dict[s
     summary = r.acc.finish(r.sim, wall_s)
     info, end_reason = r.info, r.progress.end_reason
     extra = {
-        "ice_source": info.args.ice_source.value, "pace": info.args.pace.value,
+        "ice_source": info.args.spec.ice_source.value, "pace": info.args.spec.pace.value,
         "speed_factor": info.factor, "state": state.value, "reason": end_reason,
         "recording": recording_info(report),
         "recorder": {"overflowed": rec.overflowed, "fault": rec.fault,
@@ -86,16 +86,14 @@ def finish_run(r: RunCtx, snap: LoopStatsSnapshot, wall_s: float, params: dict[s
 def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamStore,
               overrides: dict[str, Any]) -> RunCtx:
     """Everything for a run; raises ValueError (nothing written) on a bad request."""
-    bench_source = args.ice_source is c.IceSource.BENCH
+    spec = args.spec
+    bench_source = spec.ice_source is c.IceSource.BENCH
     try:
-        vpath = vehicle_path(args.vehicle)
+        vpath = vehicle_path(spec.vehicle)
         vp = cached_vehicle(vpath)
         cycle = start_cycle(args)
-        # ICE model choice (issue 6): the vehicle's ice.model unless the request overrides it
-        choice = ice_choice(read_vehicle(vpath),
-                            args.ice_model.value if args.ice_model is not None else None,
-                            args.fmu_path, args.fmu_mapping_path, args.start_temp_c,
-                            args.hot_start)
+        # the vehicle's ICE choice unless the spec overrides it
+        choice = ice_choice(read_vehicle(vpath), spec)
     except (VehicleConfigError, CycleError, MapFileError, OSError) as exc:
         raise ValueError(str(exc)) from None
     run_id = args.run_id or c.new_run_id(cfg.bench)
@@ -110,7 +108,7 @@ def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamS
         sim, fmu_link = build_simulation(vp, cycle, dt, choice, bench=bench_source)
     except (VehicleConfigError, MapFileError) as exc:
         raise ValueError(str(exc)) from None
-    if fmu_link is not None and args.pace is c.Pace.REALTIME:
+    if fmu_link is not None and spec.pace is c.Pace.REALTIME:
         try:  # a throw-away instance measures the step cost (~0.1-1 s): too slow is refused
             check_fmu_realtime(choice, dt)
         except BaseException:
@@ -134,6 +132,13 @@ def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: st
     for n, v in carry.items():  # one at a time: a value invalid for this vehicle is skipped
         if new_store.submit({n: v}, run_active=False).ok:
             new_store.apply_pending(0.0, run_active=False)
+    spec = args.spec
+    if spec.params:  # the spec's own values: all of them or no run
+        res = new_store.submit(dict(spec.params), run_active=False)
+        if not res.ok:
+            raise ValueError("spec.params: " + "; ".join(f"{n}: {why}" for n, why
+                                                         in sorted(res.reasons.items())))
+        new_store.apply_pending(0.0, run_active=False)
     new_store.events.clear()
     params = new_store.values()  # the parameter set the run starts with
     apply_to_model(sim, new_store.defs, Ack(0, True, 0.0, params, {}, {}))
@@ -142,12 +147,12 @@ def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: st
     no_battery = sim.battery is None
     applied = [lc for lc in cfg.limits if not (no_battery and _battery_channel(lc.channel))]
     limits = LimitMonitor(applied, [ch.name for ch in ALL_CHANNELS])
-    mode = args.pace
-    factor = args.speed_factor if mode is c.Pace.ACCELERATED else 1.0
-    meta = {"run_id": run_id, "bench": cfg.bench, "cycle": args.cycle, "cycle_name": cycle.name,
-            "cycle_duration_s": cycle.duration_s, "vehicle": args.vehicle,
-            "ice_source": args.ice_source.value, "ice_model": sim.ice_kind.value,
-            "pace": args.pace.value, "speed_factor": factor,
+    mode = spec.pace
+    factor = spec.speed_factor if mode is c.Pace.ACCELERATED else 1.0
+    meta = {"run_id": run_id, "bench": cfg.bench, "spec": spec.stored(), "cycle": spec.cycle,
+            "cycle_name": cycle.name, "cycle_duration_s": cycle.duration_s,
+            "vehicle": spec.vehicle, "ice_source": spec.ice_source.value,
+            "ice_model": sim.ice_kind.value, "pace": spec.pace.value, "speed_factor": factor,
             "dt_s": dt, "started_wall_s": time.time(),
             "params": params, "params_edited": edited_params(defs, params),
             "limits_not_applied": sorted({lc.channel for lc in cfg.limits} -

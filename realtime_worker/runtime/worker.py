@@ -554,8 +554,8 @@ class Worker(WorkerCommands):
             stats = c.LoopStats(snap.overruns, snap.late_gt_100us, snap.late_gt_1ms,
                                 _hist_p99_us(snap.lateness_hist, snap.max_late_us),
                                 snap.step_p99_us)
-        pace = r.info.args.pace
-        return c.Status(c.RunState(state.value), r.run_id, r.info.args.cycle, s[_I_T],
+        pace = r.info.args.spec.pace
+        return c.Status(c.RunState(state.value), r.run_id, r.info.args.spec.cycle, s[_I_T],
                         r.progress.completion(s[_I_T], r.sim.finished),
                         _MODE_NAMES[int(s[_I_MODE])], int(s[_I_GEAR]),
                         tuple(alarms), stats, pace=pace,

@@ -1,6 +1,6 @@
-"""ICE model choice of a run (map, thermal, fmu): config/CLI/start request -> Simulation.
+"""ICE model choice of a run (map, thermal, fmu): vehicle config + RunSpec -> Simulation.
 
-The boundary between the run's choice and the pure model (issue 6). It reads the wall-heat
+The boundary between the run's choice and the pure model. It reads the wall-heat
 map, computes the hot-start state, opens and validates the FMU, and builds the Simulation:
 
 Each choice is one variant of the model's ICE protocol (``model/ice.py``), handed to the
@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from realtime_worker.contract import IceModel
+from realtime_worker.contract.runspec import IceModel, RunSpec
 from realtime_worker.contract.units import ZERO_C_K
 from realtime_worker.io.map_files import MapFileError, load_map_set
 from realtime_worker.io.vehicle_files import (
@@ -68,38 +68,28 @@ def _abs(p: str | Path) -> Path:
     return q if q.is_absolute() else PROJECT_ROOT / q
 
 
-def ice_choice(
-    cfg: VehicleCfg | None = None,
-    model: str | None = None,
-    fmu: str | Path | None = None,
-    fmu_mapping: str | Path | None = None,
-    start_temp_c: float | None = None,
-    hot: bool | None = None,
-) -> IceChoice:
-    """The vehicle config's ``ice`` choice, overridden by the CLI / start request values."""
+def ice_choice(cfg: VehicleCfg | None = None, spec: RunSpec | None = None) -> IceChoice:
+    """The vehicle config's ``ice`` choice, overridden by what the run's spec sets. The spec's
+    rules are checked again with the vehicle's own ICE model where the spec leaves it to the
+    vehicle (ValueError naming the field)."""
     ic = cfg.ice if cfg is not None else None
-    m = model if model is not None else (ic.model if ic is not None else "map")
-    try:
-        kind = IceModel(m)
-    except ValueError:
-        raise ValueError(f"ICE model {m!r} unknown (choose map, thermal or fmu)") from None
-    fmu_p = fmu if fmu is not None else (ic.fmu if ic is not None else None)
-    map_p = fmu_mapping if fmu_mapping is not None else (ic.fmu_mapping if ic is not None else None)
-    if hot is not None and hot and start_temp_c is not None:
-        raise ValueError("a hot start and a start temperature exclude each other")
-    if start_temp_c is not None and not -40.0 <= start_temp_c <= 120.0:
-        raise ValueError(f"start temperature {start_temp_c} degC outside -40..120 degC")
-    if kind is not IceModel.THERMAL and (start_temp_c is not None or bool(hot)):
-        raise ValueError(f"a start temperature or a hot start needs the thermal ICE (this run "
-                         f"uses the {kind.value} ICE: add --ice thermal / ice_model thermal)")
-    if start_temp_c is not None or hot is not None:
-        t_start_c, is_hot = start_temp_c, bool(hot)
+    own = IceModel(ic.model) if ic is not None else IceModel.MAP
+    if spec is not None:
+        spec = spec.for_vehicle(own)
+    kind = spec.ice_model if spec is not None and spec.ice_model is not None else own
+    fmu_p = spec.fmu_path if spec is not None and spec.fmu_path is not None else (
+        ic.fmu if ic is not None else None)
+    map_p = spec.fmu_mapping_path if spec is not None and spec.fmu_mapping_path is not None \
+        else (ic.fmu_mapping if ic is not None else None)
+    if spec is not None and (spec.start_temp_c is not None or spec.hot_start is not None):
+        t_start_c, is_hot = spec.start_temp_c, bool(spec.hot_start)  # the spec's start wins
     else:
         t_start_c = ic.start_temp_c if ic is not None else None
         is_hot = ic.hot_start if ic is not None else False
     if kind is IceModel.FMU and (fmu_p is None or map_p is None):
         raise ValueError("ICE model fmu needs an FMU file and a mapping YAML "
-                         "(--fmu, --fmu-mapping)")
+                         "(fmu_path and fmu_mapping_path, or the vehicle's ice.fmu, "
+                         "ice.fmu_mapping)")
     return IceChoice(
         model=kind,
         fmu_path=_abs(fmu_p) if fmu_p is not None else None,

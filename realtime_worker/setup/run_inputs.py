@@ -5,40 +5,20 @@ Boundary: reads files through ``io`` only; the worker resolves its start request
 are). Errors are the io layer's (``VehicleConfigError``, ``CycleError``, ``MapFileError``,
 ``OSError``), naming the problem.
 
-Cycle argument (offline CLI): a built-in name (``nedc``), an absolute CSV path, or either with
-a slice suffix ``@start:end`` in seconds (``wltc_class3b@0:120``): the trace between the two
-times, shifted to start at 0. A worker's start request (``start_cycle``) names a built-in cycle
-(with a slice) or carries an uploaded cycle as CSV text; it never names a path.
+A worker's start request (``start_cycle``) names a library cycle in its RunSpec (with an
+optional ``@start:end`` slice) or carries an uploaded cycle as CSV text; it never names a path.
 """
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 from realtime_worker import contract as c
-from realtime_worker.io.cycle_files import builtin_cycles, load_cycle, load_cycle_csv
+from realtime_worker.io.cycle_files import builtin_cycles, load_cycle, load_cycle_csv, slice_cycle
 from realtime_worker.io.map_files import MapFileError
 from realtime_worker.io.vehicle_files import VEHICLES_DIR, VehicleConfigError, load_vehicle
 from realtime_worker.model.cycles import Cycle, CycleError
 from realtime_worker.model.params import VehicleParams
-
-_SLICE_RE = re.compile(r"^(?P<name>.+)@(?P<a>\d+(\.\d+)?):(?P<b>\d+(\.\d+)?)$")
-
-
-def resolve_cycle(arg: str) -> Cycle:
-    m = _SLICE_RE.match(arg)
-    if m is None:
-        return load_cycle(arg)
-    base = load_cycle(m["name"])
-    a, b = float(m["a"]), float(m["b"])
-    t0, t1 = base.time_s[0], base.time_s[-1]
-    if not t0 <= a < b <= t1:
-        raise CycleError(f"cycle slice {arg!r}: need {t0:g} <= start < end <= {t1:g} s")
-    ts = [a] + [t for t in base.time_s if a < t < b] + [b]
-    grade = None if base.grade_rad is None else [base.grade_at(t) for t in ts]
-    return Cycle(f"{base.name}@{a:g}:{b:g}", [t - a for t in ts],
-                 [base.speed_at(t) for t in ts], grade)
 
 
 class BadStartRequest(ValueError):
@@ -47,21 +27,25 @@ class BadStartRequest(ValueError):
 
 
 def start_cycle(args: c.StartArgs) -> Cycle:
-    """The cycle of a start request: uploaded content, or a built-in name (with a slice)."""
+    """The cycle of a start request: uploaded content, or a library name; either sliced as
+    the spec says."""
+    spec = args.spec
+    name = spec.cycle_name
     if args.cycle_csv is not None:
         try:
             text = args.cycle_csv if "\n" in args.cycle_csv else args.cycle_csv + "\n"
-            return load_cycle_csv(text, name=args.cycle)  # text with a newline: never a path
+            base = load_cycle_csv(text, name=name)  # text with a newline: never a path
         except CycleError as exc:
-            raise BadStartRequest(f"uploaded cycle {args.cycle!r}: "
+            raise BadStartRequest(f"uploaded cycle {name!r}: "
                                   f"{str(exc).replace('<text>', 'CSV')}") from None
-    m = _SLICE_RE.match(args.cycle)
-    if (m["name"] if m else args.cycle) not in builtin_cycles():
-        raise BadStartRequest(f"unknown cycle {args.cycle!r}: not a built-in name "
+    elif name not in builtin_cycles():
+        raise BadStartRequest(f"unknown cycle {name!r}: not a built-in name "
                               f"({', '.join(builtin_cycles())}); an uploaded cycle travels "
                               "as its CSV text (cycle_csv)")
+    else:
+        base = load_cycle(name)
     try:
-        return resolve_cycle(args.cycle)
+        return slice_cycle(base, spec.cycle_slice)
     except CycleError as exc:  # a slice outside the cycle
         raise BadStartRequest(str(exc)) from None
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass, replace
 
 import pytest
 
+from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.io.cycle_files import load_cycle
 from realtime_worker.io.vehicle_files import (
     DEFAULT_VEHICLE,
@@ -44,7 +45,8 @@ class Run:
 
 def run(vp: VehicleParams, cycle: Cycle, model: str, hot: bool = False,
         cfg_path=CONV) -> Run:
-    choice = ice_choice(read_vehicle(cfg_path), model, hot=hot)
+    choice = ice_choice(read_vehicle(cfg_path),
+                        RunSpec(cycle="nedc", ice_model=model, hot_start=hot))
     sim, link = build_simulation(vp, cycle, DT_S, choice)
     assert link is None
     acc = RunSummary(cycle, DT_S)
@@ -193,8 +195,9 @@ def test_first_5_km_cold_start_penalty_against_published_figure() -> None:
     cyc = load_cycle("nedc").slice(0, 900)
     fuel_5km = []
     for hot in (False, True):
-        choice = ice_choice(read_vehicle(CONV), "thermal", hot=hot,
-                            start_temp_c=None if hot else 20.0)
+        choice = ice_choice(read_vehicle(CONV),
+                            RunSpec(cycle="nedc", ice_model="thermal", hot_start=hot,
+                                    start_temp_c=None if hot else 20.0))
         choice = replace(choice, ambient_k=293.15)
         sim, _ = build_simulation(vp, cyc, DT_S, choice)
         while sim.distance_m < 5000.0 and not sim.finished:
@@ -254,7 +257,8 @@ def test_warm_up_rule_keeps_ice_on_until_coolant_threshold() -> None:
     vp_rule = replace(vp0, strategy=replace(vp0.strategy,
                                             e_drive_min_coolant_temp_k=60.0 + 273.15))
     for vp, expect_warm in ((vp_rule, True), (vp0, False)):
-        choice = ice_choice(read_vehicle(DEFAULT_VEHICLE), "thermal")
+        choice = ice_choice(read_vehicle(DEFAULT_VEHICLE),
+                            RunSpec(cycle="nedc", ice_model="thermal"))
         sim, _ = build_simulation(vp, _steady(30.0, 60.0), DT_S, choice)
         seen = IceOnReason.NONE
         while not sim.finished:

@@ -13,7 +13,8 @@ from asammdf import MDF
 
 from realtime_worker import contract as c
 from realtime_worker.runtime.bench_config import load_bench_config
-from tests.worker.conftest import ROOT, Rig, cycle_args, wait_until, write_cycle
+from tests.helpers import start_args
+from tests.worker.conftest import ROOT, Rig, wait_until, write_cycle
 
 pytestmark = pytest.mark.timeout(300)
 DONE = (c.RunState.FINISHED, c.RunState.ABORTED, c.RunState.FAULT)
@@ -51,9 +52,15 @@ def test_malformed_payload_is_bad_request(r: Rig, method: str) -> None:
 def test_unknown_method_and_wrong_types(r: Rig) -> None:
     rep = r.link.call_raw("virtual", "frobnicate", b"", timeout_s=5.0)
     assert not rep.ok and rep.error is not None and rep.error.code is c.ErrorCode.UNKNOWN_METHOD
-    bad_start = msgpack.packb({"v": 1, "args": {"cycle": 5, "vehicle": "golf_gte_p2"}})
-    rep = r.link.call_raw("virtual", "start", bad_start, timeout_s=5.0)
-    assert rep.error is not None and rep.error.code is c.ErrorCode.BAD_REQUEST
+    for args, field in (({"spec": {"cycle": 5}}, "args.spec.cycle"),
+                        ({"spec": {"cycle": "nedc", "vehicle": "../etc/passwd"}},
+                         "args.spec.vehicle"),
+                        ({"spec": {"cycle": "nedc", "ice_model": "map", "hot_start": True}},
+                         "hot_start applies only with ice_model=thermal")):
+        rep = r.link.call_raw("virtual", "start", msgpack.packb({"v": 1, "args": args}),
+                              timeout_s=5.0)
+        assert rep.error is not None and rep.error.code is c.ErrorCode.BAD_REQUEST, rep
+        assert field in rep.error.message, rep.error.message
     rep = r.link.call_raw("virtual", c.FAULT_METHOD, b"\x01", timeout_s=5.0)
     assert rep.error is not None and rep.error.code is c.ErrorCode.BAD_REQUEST
 
@@ -61,23 +68,23 @@ def test_unknown_method_and_wrong_types(r: Rig) -> None:
 def test_start_refusals_name_the_problem(r: Rig, tmp_path: Path) -> None:
     bad = c.ErrorCode.BAD_REQUEST  # the request's content is wrong, not the worker's state
     cases = [
-        ({"cycle": "nedc", "vehicle": "no_such_car"}, "unknown vehicle", c.ErrorCode.REFUSED),
-        ({"cycle": "nedc", "vehicle": "../etc/passwd"}, "vehicle", c.ErrorCode.REFUSED),
-        ({"cycle": "no_such_cycle", "vehicle": "golf_gte_p2"}, "unknown cycle", bad),
-        ({"cycle": "nedc@100:5000", "vehicle": "golf_gte_p2"}, "slice", bad),
-        ({"cycle": "nedc", "vehicle": "golf_gte_p2", "run_id": "../escape"}, "run id",
-         c.ErrorCode.REFUSED),
+        (start_args("nedc", vehicle="no_such_car"), "unknown vehicle", c.ErrorCode.REFUSED),
+        (start_args("no_such_cycle"), "unknown cycle", bad),
+        (start_args("nedc@100:5000"), "slice", bad),
+        (start_args("nedc", "../escape"), "run id", c.ErrorCode.REFUSED),
+        # the vehicle's own ICE model (map) takes no start temperature
+        (start_args("nedc", start_temp_c=10.0), "start_temp_c applies only with ice_model",
+         None),
         # a path is not a cycle: uploaded cycles travel as their content
-        ({"cycle": str(ROOT / "cycles" / "nedc.csv"), "vehicle": "golf_gte_p2"},
-         "travels as its CSV text", bad),
+        ({"spec": {"cycle": str(ROOT / "cycles" / "nedc.csv")}}, "cycle", bad),
     ]
     bad_csv = tmp_path / "bad.csv"
     bad_csv.write_text("time_s,speed_kmh\n0,0\n1,-5\n")
-    cases.append(({**cycle_args(bad_csv), "vehicle": "golf_gte_p2"},
-                  "uploaded cycle 'bad': cycle file CSV refused:\n  CSV line 3: speed_kmh is "
-                  "negative", bad))
+    cases.append((start_args(bad_csv), "uploaded cycle 'bad': cycle file CSV refused:\n  CSV "
+                  "line 3: speed_kmh is negative", bad))
     for args, words, code in cases:
-        refused(r.call("start", args), "cannot start", words, code=code)
+        rep = r.call("start", args)
+        refused(rep, words, code=code if code is not None else rep.error.code)  # type: ignore[union-attr]
     assert r.col.last_status().state is c.RunState.IDLE  # type: ignore[union-attr]
     assert not list((r.data_dir / "runs").glob("*escape*"))
 
@@ -104,7 +111,7 @@ def test_lifecycle_transitions_and_live_params(r: Rig) -> None:
     cyc = write_cycle(r.tmp / "life.csv", duration_s=40).resolve()
     run_id = r.start_run(str(cyc), pace="realtime")
     r.wait_state(run_id, c.RunState.RUNNING)
-    refused(r.call("start", {"cycle": "nedc", "vehicle": "golf_gte_p2"}), "cannot start",
+    refused(r.call("start", start_args("nedc")), "cannot start",
             "running")
     refused(r.call("reset"), "cannot reset", "running")
     refused(r.call("resume"), "cannot resume")
