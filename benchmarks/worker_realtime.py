@@ -172,8 +172,8 @@ def main() -> int:
                 vk[0] += 1
 
         w.virtual.service = vtimed  # type: ignore[method-assign]
-    rep = w.mailbox(c.make_request("start", {"cycle": cycle, "vehicle": "golf_gte_p2",
-                                             "pace": "realtime", "run_id": "bench"}))
+    rep = w.mailbox(c.make_request("start", {"spec": {"cycle": cycle, "vehicle": "golf_gte_p2",
+                                                      "pace": "realtime"}, "run_id": "bench"}))
     if not rep.ok:
         print(f"start refused: {rep.error}", file=sys.stderr)
         return 1

@@ -123,7 +123,7 @@ def test_uploaded_cycle_run_copied_over_zenoh_and_resumed(tmp_path: Path) -> Non
 
             # a bad uploaded cycle is refused by the worker's own reader, naming the line
             svc = client.app.state.services  # type: ignore[attr-defined]
-            rep = svc.link.call(B, "start", {"cycle": "bad", "vehicle": "golf_gte_p2",
+            rep = svc.link.call(B, "start", {"spec": {"cycle": "bad", "vehicle": "golf_gte_p2"},
                                              "cycle_csv": "time_s,speed_kmh\n0,0\n1,-5\n"})
             assert not rep.ok and rep.error.code is c.ErrorCode.BAD_REQUEST, rep
             assert "uploaded cycle 'bad'" in rep.error.message

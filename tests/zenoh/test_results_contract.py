@@ -85,13 +85,14 @@ def test_malformed_results_messages_are_named(decode: object, payload: bytes,
 
 def test_start_carries_cycle_content_within_a_bound() -> None:
     csv = "time_s,speed_kmh\n" + "".join(f"{t},10\n" for t in range(1, 50_000))
-    req = c.make_request("start", {"cycle": "mine", "vehicle": "v", "cycle_csv": csv})
+    req = c.make_request("start", {"spec": {"cycle": "mine", "vehicle": "v"}, "cycle_csv": csv})
     data = c.encode_request(req)
     assert len(data) > c.MAX_RPC_BYTES  # larger than any other request
     back = c.decode_request("start", data)
     assert isinstance(back.args, c.StartArgs) and back.args.cycle_csv == csv
     too_big = "x" * (c.MAX_CYCLE_CSV_BYTES + 1)
     with pytest.raises(c.ContractError, match="cycle_csv: more than"):
-        c.make_request("start", {"cycle": "mine", "vehicle": "v", "cycle_csv": too_big})
+        c.make_request("start", {"spec": {"cycle": "mine", "vehicle": "v"},
+                                 "cycle_csv": too_big})
     with pytest.raises(c.ContractError, match="exceeds"):
         c.decode_request("pause", b"\x00" * (c.MAX_RPC_BYTES + 1))
