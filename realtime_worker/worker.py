@@ -2,7 +2,7 @@
 
 Boundary: wires the tested parts together; owns no physics and no protocol. Threads:
 - control thread: runs an idle loop (bench serviced every ``idle_dt_s``, commands polled)
-  and, for a run, the 1 kHz run loop (``Loop`` + ``_step``); it is the only thread that
+  and, for a run, the 1 kHz run loop (``Loop`` + ``step``); it is the only thread that
   touches the model, the CAN bench, the virtual bench, the supervisor and the param store.
 - status thread: status at 2 Hz and on change (loop stats snapshots happen here, not in
   the loop); zenoh's threads only hand requests to ``CommandMailbox``.
