@@ -33,7 +33,7 @@ from realtime_worker.io.vehicle_files import DEFAULT_VEHICLE, load_vehicle
 from realtime_worker.model.simulation import CHANNEL_INDEX, Simulation
 from realtime_worker.runtime.mdf_export import finalise_journal
 from realtime_worker.runtime.recorder import JOURNAL_NAME, MDF_NAME, Recorder
-from realtime_worker.runtime.run_tables import ALL_CHANNELS, N_MODEL
+from realtime_worker.setup.run_tables import ALL_CHANNELS, N_MODEL
 
 NAN = float("nan")
 COMPRESSIONS = {0: "none", 1: "deflate", 2: "transposed deflate"}

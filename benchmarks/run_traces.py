@@ -28,7 +28,7 @@ import numpy as np
 from backend.routers.runs import PLOT_CHANNELS, _rounded
 from backend.traces import decimate, recording_info
 from realtime_worker.runtime.recorder import Recorder
-from realtime_worker.runtime.run_tables import ALL_CHANNELS
+from realtime_worker.setup.run_tables import ALL_CHANNELS
 
 
 def _record(folder: Path, seconds: float) -> Path:

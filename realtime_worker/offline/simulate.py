@@ -110,8 +110,8 @@ def _run(sim: Simulation, cycle: Cycle, dt_s: float, output_rate_hz: float, prog
 def apply_params(sim: Simulation, values: Mapping[str, Any], known_only: bool = False) -> None:
     """Start values of the vehicle's live parameters, checked as the worker checks an edit;
     ValueError naming each refused one. ICE-ECU parameters live on a bench's engine ECU."""
-    from realtime_worker.runtime.param_store import Ack, ParamGroup, ParamStore
-    from realtime_worker.runtime.run_tables import apply_to_model, param_defs
+    from realtime_worker.setup.param_store import Ack, ParamGroup, ParamStore
+    from realtime_worker.setup.run_tables import apply_to_model, param_defs
 
     store = ParamStore(param_defs(sim))
     if known_only:

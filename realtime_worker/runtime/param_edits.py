@@ -25,10 +25,10 @@ from typing import Any
 from realtime_worker import contract as c
 from realtime_worker.bench.can_bench import CanBench
 from realtime_worker.bench.interface import InterfaceState
-from realtime_worker.runtime.param_store import ParamDef, ParamStore
 from realtime_worker.runtime.run_context import RunCtx, SetWait
-from realtime_worker.runtime.run_tables import ECU_NAMES, apply_to_model, schema_params
 from realtime_worker.runtime.transport import PendingCommand
+from realtime_worker.setup.param_store import ParamDef, ParamStore
+from realtime_worker.setup.run_tables import ECU_NAMES, apply_to_model, schema_params
 
 ParamEvent = tuple[float, str, str] | tuple[float, str, str, dict[str, Any]]
 

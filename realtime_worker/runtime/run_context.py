@@ -28,9 +28,9 @@ from realtime_worker.model.results import RunSummary, completion_pct
 from realtime_worker.model.simulation import Simulation
 from realtime_worker.runtime.limits import LimitMonitor
 from realtime_worker.runtime.loop import Loop
-from realtime_worker.runtime.param_store import ParamDef, ParamStore
 from realtime_worker.runtime.recorder import Recorder
 from realtime_worker.runtime.transport import PendingCommand
+from realtime_worker.setup.param_store import ParamDef, ParamStore
 
 # Below this share of the requested speed factor an accelerated run is reported as too slow.
 PACE_WARN_SHARE = 0.9

@@ -33,7 +33,6 @@ from realtime_worker.runtime.bench_config import BenchConfig
 from realtime_worker.runtime.limits import LimitMonitor
 from realtime_worker.runtime.loop import LoopStatsSnapshot
 from realtime_worker.runtime.mdf_export import FinaliseReport
-from realtime_worker.runtime.param_store import Ack, ParamStore
 from realtime_worker.runtime.recorder import Recorder, run_dir_for, write_run_json
 from realtime_worker.runtime.run_context import (
     EVENTS_JSON_NAME,
@@ -43,15 +42,16 @@ from realtime_worker.runtime.run_context import (
     RunProgress,
     RunResources,
 )
-from realtime_worker.runtime.run_tables import (
+from realtime_worker.setup.build import build_simulation, check_fmu_realtime, ice_choice
+from realtime_worker.setup.param_store import Ack, ParamStore
+from realtime_worker.setup.run_inputs import cached_vehicle, start_cycle
+from realtime_worker.setup.run_tables import (
     ALL_CHANNELS,
     apply_to_model,
     edited_params,
     param_defs,
     results,
 )
-from realtime_worker.setup.build import build_simulation, check_fmu_realtime, ice_choice
-from realtime_worker.setup.run_inputs import cached_vehicle, start_cycle
 
 
 def finish_run(r: RunCtx, snap: LoopStatsSnapshot, wall_s: float, params: dict[str, Any],

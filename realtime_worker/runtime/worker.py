@@ -70,10 +70,10 @@ from realtime_worker.runtime.param_edits import ParamEdits
 from realtime_worker.runtime.results_server import ResultsServer
 from realtime_worker.runtime.run_context import RunCtx
 from realtime_worker.runtime.run_resources import finish_run, mark_recovered
-from realtime_worker.runtime.run_tables import ALL_CHANNELS, param_defs, schema_channels
 from realtime_worker.runtime.supervisor import Command, Supervisor
 from realtime_worker.runtime.transport import CommandMailbox, WorkerTransport
 from realtime_worker.setup.run_inputs import preload_vehicles
+from realtime_worker.setup.run_tables import ALL_CHANNELS, param_defs, schema_channels
 
 log = logging.getLogger(__name__)
 S = RunState

@@ -13,9 +13,9 @@ from asammdf import MDF
 from realtime_worker.contract import Pace, ParamType
 from realtime_worker.runtime.limits import LimitConfig, LimitMonitor
 from realtime_worker.runtime.loop import Loop, LoopConfig
-from realtime_worker.runtime.param_store import ParamDef, ParamGroup, ParamStore
 from realtime_worker.runtime.recorder import MDF_NAME, Recorder, write_run_json
 from realtime_worker.runtime.supervisor import Command, RunState, Supervisor
+from realtime_worker.setup.param_store import ParamDef, ParamGroup, ParamStore
 
 
 @dataclass(frozen=True)

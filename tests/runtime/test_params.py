@@ -6,7 +6,7 @@ import pytest
 from pydantic import ValidationError
 
 from realtime_worker.contract import ParamType
-from realtime_worker.runtime.param_store import ParamDef, ParamGroup, ParamStore
+from realtime_worker.setup.param_store import ParamDef, ParamGroup, ParamStore
 
 DEFS = [
     ParamDef(name="soc_target", type=ParamType.FLOAT, unit="1", lo=0.3, hi=0.8, default=0.6,

@@ -27,8 +27,8 @@ from realtime_worker.io.vehicle_files import (
 )
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.simulation import CHANNEL_INDEX
-from realtime_worker.runtime.run_tables import param_defs
 from realtime_worker.setup.build import build_simulation, ice_choice
+from realtime_worker.setup.run_tables import param_defs
 
 DT_S = 0.01
 CAP_NM = 25.0  # ~2.3 bar BMEP on 1.4 l: the retard keeps ~55 % of its effect

@@ -13,7 +13,7 @@ import pytest
 from asammdf import MDF
 
 from realtime_worker import contract as c
-from realtime_worker.runtime.run_tables import ALL_CHANNELS
+from realtime_worker.setup.run_tables import ALL_CHANNELS
 from tests.worker.conftest import Rig
 
 pytestmark = pytest.mark.timeout(240)

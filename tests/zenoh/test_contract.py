@@ -38,7 +38,7 @@ def test_run_ids_are_made_and_checked_by_one_rule() -> None:
 def test_the_ecu_parameter_specs_are_the_workers_and_the_virtual_ecus() -> None:
     from realtime_worker.bench.virtual_plant import Ecu
     from realtime_worker.contract.ecu_params import ECU_PARAMS, EcuParam
-    from realtime_worker.runtime.run_tables import ECU_NAMES
+    from realtime_worker.setup.run_tables import ECU_NAMES
 
     assert set(ECU_PARAMS) == {p.value for p in EcuParam}
     assert {spec.param for spec in ECU_PARAMS.values()} == set(EcuParam)

@@ -18,7 +18,7 @@ from realtime_worker import contract as c
 from realtime_worker.contract import ParamType
 from realtime_worker.contract.ecu_params import ECU_PARAMS, EcuParam
 from realtime_worker.model.simulation import CHANNELS, Channel, Simulation
-from realtime_worker.runtime.param_store import Ack, ParamDef, ParamGroup, Value
+from realtime_worker.setup.param_store import Ack, ParamDef, ParamGroup, Value
 
 BENCH_CHANNELS: tuple[Channel, ...] = (
     Channel("bench_ice_torque_nm", "N*m", -200.0, 450.0, "measured ICE torque"),
