@@ -14,6 +14,7 @@ from typing import Any
 import pytest
 
 from realtime_worker import contract as c
+from tests.helpers import start_args
 from tests.worker.conftest import Rig, wait_until
 
 pytestmark = pytest.mark.timeout(420)
@@ -51,8 +52,8 @@ class Walk:
 
     def payload(self, m: c.RpcMethod, **start: Any) -> dict[str, Any] | None:
         if m is M.START:
-            return {"cycle": str(self.cycle), "vehicle": "golf_gte_p2", "pace": "accelerated",
-                    "speed_factor": FACTOR, **start}
+            return start_args(self.cycle, vehicle="golf_gte_p2", pace="accelerated",
+                              speed_factor=FACTOR, **start)
         if m in (M.STOP, M.ABORT):
             return {"reason": "allowed-commands test"}
         if m is M.SET_PARAMS:
