@@ -112,9 +112,9 @@ def test_real_worker_run_live_params_history_mdf_rerun(tmp_path: Path) -> None:
                         r = client.patch(f"/api/benches/{B}/params", headers=b.operator2,
                                          json={"values": {"soc_edrive_min": inside}})
                         assert r.status_code == 409 and "locked by otto" in r.text
-                        # the worker runs the uploaded file (the backend passes its path)
-                        expected = str((settings.uploads_dir / "short8.csv").resolve())
-                        assert frame["status"].get("cycle") == expected
+                        # the worker runs the uploaded file (the backend passes its path
+                        # as cycle_file) and names the run's cycle as the spec does
+                        assert frame["status"].get("cycle") == "short8"
                 assert edited and "running" in states and states[-1] == "finished", states
                 assert {"speed_mps", "speed_target_mps", "soc", "ice_torque_nm",
                         "em_torque_nm"} <= channels_seen
