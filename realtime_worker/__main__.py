@@ -1,7 +1,7 @@
 """Command line: ``python -m realtime_worker simulate ...`` (offline) and ``serve`` (real time).
 
 The ``simulate`` flags that say what runs are made from the RunSpec's fields, one flag per
-field (``--start-temp-c``, ``--ice-model``, ...), with the field's type, choices and help.
+field (``--ice-model``, ``--fmu-path``, ...), with the field's type, choices and help.
 """
 
 from __future__ import annotations
