@@ -15,19 +15,10 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 MAX_FILE_LINES = 600
 MAX_FUNCTION_LINES = 120
 MAX_TOP_LEVEL_MODULES = 5
-# Functions known to be too long, split by work under way on other branches; listed by
-# (file, qualified name) so that no new one can slip in. Empty this when they are split.
-PENDING_PY = {
-    ("realtime_worker/model/hev_ecu.py", "HevEcu.step"),
-    ("realtime_worker/model/simulation.py", "Simulation.step"),
-}
-
 
 def _production_py() -> list[Path]:
     return sorted(p for d in ("realtime_worker", "backend") for p in (ROOT / d).rglob("*.py"))
@@ -89,14 +80,7 @@ def _long_py_functions() -> dict[tuple[str, str], int]:
 
 
 def test_no_production_python_function_over_120_lines() -> None:
-    long = {k: n for k, n in _long_py_functions().items() if k not in PENDING_PY}
-    assert not long, long
-
-
-@pytest.mark.xfail(strict=False, reason="HevEcu.step (204 lines) and Simulation.step (167 lines) "
-                   "are split into named calls on the model branch")
-def test_pending_long_python_functions_are_split() -> None:
-    long = {k: n for k, n in _long_py_functions().items() if k in PENDING_PY}
+    long = _long_py_functions()
     assert not long, long
 
 
@@ -158,11 +142,5 @@ def _long_js_functions() -> dict[str, int]:
             if n > MAX_FUNCTION_LINES}
 
 
-_LONG_JS_NOW = _long_js_functions()
-
-
-@pytest.mark.xfail(bool(_LONG_JS_NOW), strict=False,
-                   reason=f"not split yet: {sorted(_LONG_JS_NOW)} (console.js render: on the "
-                   "runspec branch)")
 def test_no_frontend_js_function_over_120_lines() -> None:
     assert not _long_js_functions(), _long_js_functions()

@@ -164,69 +164,79 @@ async function draw(root, ctx) {
   }
   resetAll.addEventListener("click", () => reset(null, null));
 
+  const env = { bench, running, whyNot, rows, reset, refreshEdited, loadAudit };
   for (const p of data.parameters) {
     defs[p.name] = p;
-    const disp = displayOf(p);
-    const frozenNow = running && !p.live;
-    const disabledWhy = whyNot || (frozenNow ? "frozen during a run" : null);
-    const input = h("input", { id: `param-${p.name}`, name: p.name, value: p.value === null || p.value === undefined ? "" : shown(p, p.value),
-      inputmode: p.type === "str" ? "text" : "decimal", "aria-describedby": `answer-${p.name}`,
-      disabled: disabledWhy !== null, title: disabledWhy || "" });
-    const answer = h("td", { class: "answer", id: `answer-${p.name}`, "aria-live": "polite" }, disabledWhy || "");
-    const btn = h("button", { type: "button", disabled: disabledWhy !== null, "aria-label": `Apply ${p.name}` }, "Apply");
-    const apply = async () => {
-      const [value, err] = validate(p, input.value);
-      answer.className = "answer";
-      if (err) { answer.textContent = `not sent: ${err}`; answer.classList.add("bad"); input.setAttribute("aria-invalid", "true"); return; }
-      input.removeAttribute("aria-invalid");
-      answer.textContent = "sending…";
-      try {
-        const out = await patch(`/api/benches/${bench}/params`, { values: { [p.name]: value } });
-        answer.textContent = `accepted: ${shown(p, out.accepted[p.name])}${disp.unit === "%" ? " %" : ""}`;
-        answer.classList.add("ok");
-        toast(`${p.name} = ${shown(p, value)}${disp.unit ? ` ${disp.unit}` : ""} accepted`, "ok");
-      } catch (e) {
-        const refused = e.detail && e.detail.refused ? e.detail.refused[p.name] : null;
-        answer.textContent = `refused: ${refused || e.message}`;
-        answer.classList.add("bad");
-      }
-      refreshEdited();
-      loadAudit().catch(() => {});
-    };
-    const resetBtn = h("button", { type: "button", class: "reset", "aria-label": `Reset ${p.name} to its default` }, "Reset");
-    resetBtn.addEventListener("click", () => reset([p.name], answer));
-    const defaultCell = h("td", { class: "default" });
-    const tr = h("tr", { "data-param": p.name });
-    const mark = (q) => {
-      rows[p.name].p = { ...p, ...q };
-      const edited = Boolean(q.edited);
-      tr.classList.toggle("edited", edited);
-      tr.dataset.edited = edited ? "true" : "false";
-      defaultCell.replaceChildren(q.default === null || q.default === undefined ? "—" : shown(p, q.default),
-        ...(edited ? [h("span", { class: "tag edited", title: "differs from the vehicle's default: the next runs use it" }, "edited")] : []));
-      resetBtn.disabled = !edited || disabledWhy !== null;
-      resetBtn.title = disabledWhy || (edited ? "" : "already the default");
-    };
-    rows[p.name] = { p, input, answer, mark };
-    btn.addEventListener("click", apply);
-    input.addEventListener("keydown", (ev) => { if (ev.key === "Enter") apply(); });
-    input.addEventListener("input", () => {
-      const [, err] = validate(p, input.value);
-      input.setAttribute("aria-invalid", err ? "true" : "false");
-    });
-    tr.append(
-      h("th", { scope: "row" }, h("label", { for: input.id }, p.name),
-        p.description ? h("small", { class: "hint param-description" }, p.description) : null),
-      h("td", {}, p.group || "—"), h("td", {}, input), h("td", { class: "unit-cell", title: disp.scale !== 1 ? `sent as a fraction (${p.unit})` : "" }, disp.unit),
-      defaultCell,
-      h("td", { class: "bounds" }, p.choices && p.choices.length ? p.choices.join(" | ")
-        : `${p.lo === null || p.lo === undefined ? "−∞" : shown(p, p.lo)} … ${p.hi === null || p.hi === undefined ? "∞" : shown(p, p.hi)}`),
-      h("td", {}, h("span", { class: p.live ? "tag live" : "tag frozen" }, p.live ? "live" : "frozen")),
-      h("td", { class: "row-buttons" }, btn, resetBtn), answer);
+    const { tr, mark } = paramRow(p, env);
     mark(p);
     tbody.append(tr);
   }
   markCount();
   await loadAudit();
   return { bench, key: modeKey(info) };
+}
+
+// One parameter's table row: its input (Apply / Enter sends it), unit, default (and the
+// "edited" tag), bounds, live/frozen tag, Reset and the worker's answer. `env` holds the
+// page's bench, state and shared actions; the row registers itself in env.rows.
+function paramRow(p, env) {
+  const { bench, running, whyNot, rows, reset, refreshEdited, loadAudit } = env;
+  const disp = displayOf(p);
+  const frozenNow = running && !p.live;
+  const disabledWhy = whyNot || (frozenNow ? "frozen during a run" : null);
+  const input = h("input", { id: `param-${p.name}`, name: p.name, value: p.value === null || p.value === undefined ? "" : shown(p, p.value),
+    inputmode: p.type === "str" ? "text" : "decimal", "aria-describedby": `answer-${p.name}`,
+    disabled: disabledWhy !== null, title: disabledWhy || "" });
+  const answer = h("td", { class: "answer", id: `answer-${p.name}`, "aria-live": "polite" }, disabledWhy || "");
+  const btn = h("button", { type: "button", disabled: disabledWhy !== null, "aria-label": `Apply ${p.name}` }, "Apply");
+  const apply = async () => {
+    const [value, err] = validate(p, input.value);
+    answer.className = "answer";
+    if (err) { answer.textContent = `not sent: ${err}`; answer.classList.add("bad"); input.setAttribute("aria-invalid", "true"); return; }
+    input.removeAttribute("aria-invalid");
+    answer.textContent = "sending…";
+    try {
+      const out = await patch(`/api/benches/${bench}/params`, { values: { [p.name]: value } });
+      answer.textContent = `accepted: ${shown(p, out.accepted[p.name])}${disp.unit === "%" ? " %" : ""}`;
+      answer.classList.add("ok");
+      toast(`${p.name} = ${shown(p, value)}${disp.unit ? ` ${disp.unit}` : ""} accepted`, "ok");
+    } catch (e) {
+      const refused = e.detail && e.detail.refused ? e.detail.refused[p.name] : null;
+      answer.textContent = `refused: ${refused || e.message}`;
+      answer.classList.add("bad");
+    }
+    refreshEdited();
+    loadAudit().catch(() => {});
+  };
+  const resetBtn = h("button", { type: "button", class: "reset", "aria-label": `Reset ${p.name} to its default` }, "Reset");
+  resetBtn.addEventListener("click", () => reset([p.name], answer));
+  const defaultCell = h("td", { class: "default" });
+  const tr = h("tr", { "data-param": p.name });
+  const mark = (q) => {
+    rows[p.name].p = { ...p, ...q };
+    const edited = Boolean(q.edited);
+    tr.classList.toggle("edited", edited);
+    tr.dataset.edited = edited ? "true" : "false";
+    defaultCell.replaceChildren(q.default === null || q.default === undefined ? "—" : shown(p, q.default),
+      ...(edited ? [h("span", { class: "tag edited", title: "differs from the vehicle's default: the next runs use it" }, "edited")] : []));
+    resetBtn.disabled = !edited || disabledWhy !== null;
+    resetBtn.title = disabledWhy || (edited ? "" : "already the default");
+  };
+  rows[p.name] = { p, input, answer, mark };
+  btn.addEventListener("click", apply);
+  input.addEventListener("keydown", (ev) => { if (ev.key === "Enter") apply(); });
+  input.addEventListener("input", () => {
+    const [, err] = validate(p, input.value);
+    input.setAttribute("aria-invalid", err ? "true" : "false");
+  });
+  tr.append(
+    h("th", { scope: "row" }, h("label", { for: input.id }, p.name),
+      p.description ? h("small", { class: "hint param-description" }, p.description) : null),
+    h("td", {}, p.group || "—"), h("td", {}, input), h("td", { class: "unit-cell", title: disp.scale !== 1 ? `sent as a fraction (${p.unit})` : "" }, disp.unit),
+    defaultCell,
+    h("td", { class: "bounds" }, p.choices && p.choices.length ? p.choices.join(" | ")
+      : `${p.lo === null || p.lo === undefined ? "−∞" : shown(p, p.lo)} … ${p.hi === null || p.hi === undefined ? "∞" : shown(p, p.hi)}`),
+    h("td", {}, h("span", { class: p.live ? "tag live" : "tag frozen" }, p.live ? "live" : "frozen")),
+    h("td", { class: "row-buttons" }, btn, resetBtn), answer);
+  return { tr, mark };
 }
