@@ -106,11 +106,12 @@ class Sample:
 
     def values(self) -> tuple[float, ...]:
         """The recorded row: every channel's value, in the order of ``CHANNELS``."""
-        return _ROW(self)
+        return sample_values(self)
 
 
 CHANNELS: tuple[Channel, ...] = tuple(
     Channel(f.name, f.metadata["unit"], f.metadata["lo"], f.metadata["hi"],
             f.metadata["description"], f.metadata["value_texts"]) for f in fields(Sample))
 CHANNEL_INDEX = {c.name: i for i, c in enumerate(CHANNELS)}
-_ROW = attrgetter(*(c.name for c in CHANNELS))
+# Sample -> the recorded tuple (one C call; the step uses it directly)
+sample_values = attrgetter(*(c.name for c in CHANNELS))

@@ -41,7 +41,7 @@ class Conventional(ClutchedDriveline):
         self.clutches[0].capacity_nm = 0.0
 
     def limits(self, v_mps: float) -> tuple[float, float]:
-        return self._ice_limit_nm(v_mps) * self.k_active, self._reflected_inertia()
+        return self._limits(0.0, v_mps)
 
     def control(self, dt_s: float, v_mps: float, f_drive_dem_n: float, f_brake_dem_n: float,
                 safe_stop: bool) -> EcuOutput:
@@ -56,12 +56,14 @@ class Conventional(ClutchedDriveline):
         return o
 
     def actuate(self, dt_s: float, v_mps: float, pedal_accel: float, safe_stop: bool) -> None:
-        self._shift(dt_s, v_mps, pedal_accel)
+        o = self.last_out
+        assert o is not None
+        self._shift(dt_s, v_mps, pedal_accel, o)
         if safe_stop:
             self._open_clutches()
 
     def write(self, row: Sample) -> None:
-        super().write(row)
+        ClutchedDriveline.write(self, row)
         row.k0_state = float(ClutchState.LOCKED.value)  # the rigid joint
         row.em_power_el_w = 0.0
         row.battery_power_w = 0.0

@@ -53,12 +53,10 @@ class ParallelP2(ClutchedDriveline):
         self.ecu.s = s
 
     def limits(self, v_mps: float) -> tuple[float, float]:
-        t_in_max = self._ice_limit_nm(v_mps)
         t_mot, t_gen = self.ecu.em_torque_bounds(self.bat, self.drive.w_em)
         self.t_mot_max_nm = t_mot
         self.t_gen_max_nm = t_gen
-        t_in_max += t_mot
-        return t_in_max * self.k_active, self._reflected_inertia()
+        return self._limits(t_mot, v_mps)
 
     def control(self, dt_s: float, v_mps: float, f_drive_dem_n: float, f_brake_dem_n: float,
                 safe_stop: bool) -> EcuOutput:
@@ -77,9 +75,9 @@ class ParallelP2(ClutchedDriveline):
         return o
 
     def actuate(self, dt_s: float, v_mps: float, pedal_accel: float, safe_stop: bool) -> None:
-        self._shift(dt_s, v_mps, pedal_accel)
         o = self.last_out
         assert o is not None
+        self._shift(dt_s, v_mps, pedal_accel, o)
         k0 = self.k0
         actuate(k0, o.k0_capacity_nm, self.k0_params.ramp_nm_s, dt_s)
         if safe_stop:  # every clutch opens in this step (not through the actuator ramps)
@@ -102,10 +100,10 @@ class ParallelP2(ClutchedDriveline):
         e.battery_loss += bat.loss_w * dt_s
         e.aux += bat.p.aux_power_w * dt_s
         e.bat_end = bat.energy_j
-        super().book(dt_s, e)
+        ClutchedDriveline.book(self, dt_s, e)
 
     def write(self, row: Sample) -> None:
-        super().write(row)
+        ClutchedDriveline.write(self, row)
         row.k0_state = float(clutch_state(self.k0).value)
         row.em_power_el_w = self.p_em_el_w
         row.battery_power_w = self.p_bus_w

@@ -51,6 +51,7 @@ class Powertrain(Protocol):
     drive: DrivetrainState  # speeds of the bodies (vehicle included) and the solver results
     last_out: EcuOutput | None  # the ECU's commands of the last step (None before step 1)
     fuel_kg: float  # fuel used since the start
+    f_traction_n: float  # force at the wheels through the clutches, net of gearbox loss
 
     @property
     def strategy(self) -> StrategyParams | None:
@@ -75,9 +76,6 @@ class Powertrain(Protocol):
 
     def book(self, dt_s: float, e: Energy) -> None: ...
 
-    def traction_force_n(self) -> float:
-        """Force at the wheels through the clutches, net of the gearbox loss (last step)."""
-
     def kinetic_j(self, m_veh_kg: float) -> float:
         """Kinetic energy of the rotating bodies and the vehicle of mass ``m_veh_kg``."""
 
@@ -92,7 +90,7 @@ class ClutchedDriveline:
 
     __slots__ = ("vp", "ice", "battery", "gearbox", "gearbox_oil", "drive", "k0", "clutches",
                  "last_out", "fuel_kg", "j_in_kg_m2", "t_em_nm", "k_active", "t_alt_nm",
-                 "f_gb_n", "f_tr_n", "t_clutch_nm", "slip_w")
+                 "f_gb_n", "f_traction_n", "t_clutch_nm", "slip_w")
 
     def __init__(self, vp: VehicleParams, ice: Ice, k0: Coupling, j_in_kg_m2: float,
                  gearbox_oil: GearboxOilSetup | None) -> None:
@@ -116,7 +114,7 @@ class ClutchedDriveline:
         self.k_active = 1.0  # speed ratio input shaft / vehicle of the active gear, 1/m
         self.t_alt_nm = 0.0  # belt alternator load on the crankshaft
         self.f_gb_n = 0.0  # gearbox loss force asked of the solver
-        self.f_tr_n = 0.0  # force into the wheels through the clutches
+        self.f_traction_n = 0.0  # force at the wheels through the clutches, net of loss
         self.t_clutch_nm = 0.0  # torque into the gearbox
         self.slip_w = 0.0  # slip power of K0 and the driving clutches
 
@@ -127,23 +125,22 @@ class ClutchedDriveline:
     def set_strategy(self, s: StrategyParams) -> None:
         return None
 
-    def _ice_limit_nm(self, v_mps: float) -> float:
-        """Full-load ICE torque at the input speed the active gear gives (idle at least)."""
+    def _limits(self, t_extra_nm: float, v_mps: float) -> tuple[float, float]:
+        """Drive force: ICE full load at the input speed the active gear gives (idle at
+        least) plus ``t_extra_nm`` (EM), times the gear; and the inertia it reflects."""
         k = self.gearbox.k_active()
         self.k_active = k
         w_in = k * v_mps
-        idle = self.vp.ice.idle_speed_rad_s
-        return self.ice.max_torque_nm(w_in if w_in > idle else idle)
+        ip = self.vp.ice
+        idle = ip.idle_speed_rad_s
+        t_in_max = self.ice.max_torque_nm(w_in if w_in > idle else idle)
+        if t_extra_nm != 0.0:
+            t_in_max += t_extra_nm
+        j = self.j_in_kg_m2 + (ip.inertia_kg_m2 if self.drive.k0.locked else 0.0)
+        return t_in_max * k, j * k * k
 
-    def _reflected_inertia(self) -> float:
-        k = self.k_active
-        j = self.j_in_kg_m2 + (self.vp.ice.inertia_kg_m2 if self.drive.k0.locked else 0.0)
-        return j * k * k
-
-    def _shift(self, dt_s: float, v_mps: float, pedal_accel: float) -> None:
+    def _shift(self, dt_s: float, v_mps: float, pedal_accel: float, o: EcuOutput) -> None:
         """Gearbox ECU: shift decisions and driving-clutch capacities."""
-        o = self.last_out
-        assert o is not None
         self.gearbox.update(dt_s, v_mps, self.drive.w_em, pedal_accel, o.t_demand_in_nm,
                             o.min_input_rad_s, o.open_driveline,
                             pedal_accel > ACCELERATING_PEDAL)
@@ -198,7 +195,7 @@ class ClutchedDriveline:
                 slip_w += c.torque_nm * (d.w_em_mean - c.ratio * vm)
         self.slip_w = slip_w
         self.t_clutch_nm = t_cl
-        self.f_tr_n = f_tr
+        self.f_traction_n = f_tr - d.f_gbloss_applied_n
         e.clutch_loss += slip_w * dt_s + d.join_loss_j
         p_gb = d.f_gbloss_applied_n * vm
         e.gearbox_loss += p_gb * dt_s
@@ -208,9 +205,6 @@ class ClutchedDriveline:
             p_x = (p_gb * (oil.last_extra_nm * self.gearbox.k_active() / f_gb) if f_gb > 0.0
                    else 0.0)
             oil.step(dt_s, p_gb, p_x, vm)
-
-    def traction_force_n(self) -> float:
-        return self.f_tr_n - self.drive.f_gbloss_applied_n
 
     def kinetic_j(self, m_veh_kg: float) -> float:
         d = self.drive

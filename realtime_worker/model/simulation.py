@@ -25,7 +25,14 @@ from collections.abc import Callable
 
 from realtime_worker.model import vehicle as veh
 from realtime_worker.model.battery import Battery
-from realtime_worker.model.channels import CHANNEL_INDEX, CHANNELS, Channel, Sample, state_names
+from realtime_worker.model.channels import (
+    CHANNEL_INDEX,
+    CHANNELS,
+    Channel,
+    Sample,
+    sample_values,
+    state_names,
+)
 from realtime_worker.model.conventional import Conventional
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.driver import Driver
@@ -238,7 +245,7 @@ class Simulation:
         e.roll += d.f_roll_applied_n * vm * dt
         e.air += self._f_air * vm * dt
         e.grade += self._f_grade * vm * dt
-        z = self.powertrain.traction_force_n() - d.f_brake_applied_n  # Eq. 1: Z = F_rol + ...
+        z = self.powertrain.f_traction_n - d.f_brake_applied_n  # Eq. 1: Z = F_rol + ...
         self.t_s = t_next
         self.step_index += 1
         e.add_wheel_work(z * vm * dt, self.t_s)
@@ -248,7 +255,8 @@ class Simulation:
     def _write_sample(self) -> None:
         """Every channel of ``Sample`` by name; ``sample`` is the recorded tuple of them."""
         r = self.row
-        d = self.powertrain.drive
+        pt = self.powertrain
+        d = pt.drive
         drv = self.driver
         r.time_s = self.t_s
         r.speed_target_mps = self.v_target
@@ -258,10 +266,10 @@ class Simulation:
         r.grade_rad = self.cycle.grade_at(self.t_s)
         r.pedal_accel = drv.pedal_accel
         r.pedal_brake = drv.pedal_brake
-        r.traction_force_n = self.powertrain.traction_force_n()
+        r.traction_force_n = pt.f_traction_n
         r.brake_force_n = d.f_brake_applied_n
         r.f_roll_n = self._f_roll
         r.f_air_n = self._f_air
         r.f_grade_n = self._f_grade
-        self.powertrain.write(r)
-        self.sample = r.values()
+        pt.write(r)
+        self.sample = sample_values(r)
