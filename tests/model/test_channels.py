@@ -8,6 +8,7 @@ from typing import Any
 
 import pytest
 
+from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.io.cycle_files import load_cycle_csv
 from realtime_worker.model.channels import CHANNEL_INDEX, CHANNELS, Sample
 from realtime_worker.model.clutch import ClutchState
@@ -65,7 +66,8 @@ def test_sample_values_follow_the_declaration_by_name() -> None:
 
 def _sims(hev: VehicleParams, conv: VehicleParams) -> list[tuple[str, Simulation]]:
     cyc = load_cycle_csv(CYCLE, name="t")
-    thermal, _ = build_simulation(hev, cyc, 0.001, ice_choice(None, "thermal"))
+    thermal, _ = build_simulation(hev, cyc, 0.001,
+                                  ice_choice(None, RunSpec(cycle="nedc", ice_model="thermal")))
     return [
         ("p2 map", Simulation(hev, cyc, 0.001)),
         ("conventional map", Simulation(conv, cyc, 0.001)),

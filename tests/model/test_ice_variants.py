@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.model.channels import Sample
 from realtime_worker.model.energy import Energy
 from realtime_worker.model.ice import HOT_REFERENCE_K, Ice, IceKind, IceState, MapIce, MeasuredIce
@@ -52,7 +53,8 @@ def test_measured_ice_takes_the_bench_values_and_counts_starts(hev: VehicleParam
 
 def test_thermal_ice_burns_the_cold_friction_and_delivers_the_target(
         hev: VehicleParams) -> None:
-    setup = thermal_setup(ice_choice(None, "thermal", start_temp_c=0.0))
+    setup = thermal_setup(ice_choice(
+        None, RunSpec(cycle="nedc", ice_model="thermal", start_temp_c=0.0)))
     cold = ThermalIce(hev.ice, setup)
     hot = MapIce(hev.ice)
     assert isinstance(cold, Ice) and cold.kind is IceKind.THERMAL
