@@ -92,8 +92,8 @@ def _flip(reply: bytes) -> bytes:
 
 def _add_run(svc: Any, run_id: str) -> None:
     now = 1.7e9
-    svc.repo.add_run(Run(id=run_id, bench=BENCH, cycle="nedc", vehicle="golf_gte_p2",
-                         ice_source="simulated", pace="offline", status=RunStatus.finished,
+    spec = c.RunSpec(cycle="nedc", vehicle="golf_gte_p2", pace=c.Pace.OFFLINE)
+    svc.repo.add_run(Run(id=run_id, bench=BENCH, spec=spec, status=RunStatus.finished,
                          status_reason=None, started_by="otto", started_at=now,
                          ended_at=now + 1, results=None, recording_path=None))
 

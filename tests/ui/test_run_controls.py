@@ -6,20 +6,19 @@ Real worker only (the worker double has a state table of its own)."""
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import pytest
 from playwright.sync_api import expect
 
 from tests.helpers import wait_for
-from tests.ui.conftest import WORKER, Stack, login
+from tests.ui.conftest import ARTIFACTS, WORKER, Stack, login
 from tests.ui.test_console import start_short_run
 from tests.ui.test_run_detail import _idle
 
 pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(WORKER != "real", reason="the real worker's table")]
-SHOTS = Path("/work/notes/shots")
+SHOTS = ARTIFACTS
 
 
 def _status(stack: Stack, state: str) -> dict[str, Any]:
@@ -31,7 +30,6 @@ def _status(stack: Stack, state: str) -> dict[str, Any]:
 
 
 def _shot(page: Any, name: str) -> None:
-    SHOTS.mkdir(parents=True, exist_ok=True)
     page.evaluate("window.scrollTo(0, 0)")
     page.screenshot(path=str(SHOTS / f"i13-worker-{name}.png"))
 

@@ -13,16 +13,17 @@ from typing import Any
 from playwright.sync_api import expect
 
 from backend.repos import Run, RunStatus
-from tests.ui.conftest import Stack, login, shot
+from realtime_worker.contract import RunSpec
+from tests.ui.conftest import ARTIFACTS, Stack, login, shot
 
-SHOTS = Path("/work/notes/shots")
+SHOTS = ARTIFACTS
 MB = 1_000_000
 
 
 def _run(stack: Stack, run_id: str, files: dict[str, Any], started_at: float) -> None:
     svc = stack.app.state.services
-    svc.repo.add_run(Run(id=run_id, bench="cell9", cycle="nedc", vehicle="golf_gte_p2",
-                         ice_source="simulated", pace="realtime", status=RunStatus.finished,
+    spec = RunSpec(cycle="nedc", vehicle="golf_gte_p2")
+    svc.repo.add_run(Run(id=run_id, bench="cell9", spec=spec, status=RunStatus.finished,
                          status_reason="end of cycle", started_by="otto",
                          started_at=started_at, ended_at=started_at + 1180,
                          results={"fuel_kg": 0.61, "completion_pct": 100.0},
@@ -61,7 +62,6 @@ def test_history_and_run_page_show_the_copy_state(page: Any, stack: Stack) -> No
     fetching = page.locator("tr", has_text="cell9-fetching")
     expect(fetching.locator(".run-copy")).to_have_text(
         "recording: on the worker, not fetched: interrupted at 41 % of 79.0 MB")
-    SHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SHOTS / "i13-noshare-history.png"), full_page=True)
     shot(page, "history-copies")
     page.goto(f"{stack.url}/#/runs/cell9-waiting")

@@ -12,12 +12,12 @@ import pytest
 from playwright.sync_api import expect
 
 from tests.helpers import wait_for
-from tests.ui.conftest import SHORT_CYCLE, WORKER, Stack, login, shot
+from tests.ui.conftest import ARTIFACTS, SHORT_CYCLE, WORKER, Stack, login, shot
 
 pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(WORKER != "real", reason="parameters need the real worker")]
 PARAM = "soc_edrive_min"
-SHOTS = "/work/notes/shots"
+SHOTS = ARTIFACTS
 
 
 def _idle(stack: Stack) -> None:

@@ -7,16 +7,15 @@ edited values the next run will use before Start is pressed."""
 from __future__ import annotations
 
 import re
-from pathlib import Path
 from typing import Any
 
 import pytest
 from playwright.sync_api import expect
 
-from tests.ui.conftest import Stack, login, shot, wait_for
+from tests.ui.conftest import ARTIFACTS, Stack, login, shot, wait_for
 
 pytestmark = pytest.mark.browser
-SHOTS = Path("/work/notes/shots")
+SHOTS = ARTIFACTS
 NAME = "soc_edrive_min"
 
 

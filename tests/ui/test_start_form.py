@@ -12,10 +12,10 @@ import pytest
 from playwright.sync_api import expect
 
 from realtime_worker.contract import IceModel, IceSource, Pace
-from tests.ui.conftest import SHORT_CYCLE, Stack, login, shot
+from tests.ui.conftest import ARTIFACTS, SHORT_CYCLE, Stack, login, shot
 
 pytestmark = pytest.mark.browser
-SHOTS = "/work/notes/shots"
+SHOTS = ARTIFACTS
 
 
 def _options(page: Any, select_id: str) -> list[str]:
