@@ -41,7 +41,8 @@ CYCLE_S = 6.0  # model seconds of the worker double's cycle (it runs in real tim
 # HEVBENCH_UI_WORKER_ROOT runs the worker from another checkout (it is a separate process).
 WORKER_ROOT = Path(os.environ.get("HEVBENCH_UI_WORKER_ROOT", str(REPO)))
 VIRTUAL_YAML = WORKER_ROOT / "configs" / "benches" / "virtual.yaml"
-_HAS_REAL = (WORKER_ROOT / "realtime_worker" / "serve.py").is_file() and VIRTUAL_YAML.is_file()
+_HAS_REAL = ((WORKER_ROOT / "realtime_worker" / "runtime" / "serve.py").is_file()
+             and VIRTUAL_YAML.is_file())
 WORKER = os.environ.get("HEVBENCH_UI_WORKER", "real" if _HAS_REAL else "double")
 # A short cycle every test run uses (20 s; the double's length is --cycle-s whatever the trace).
 SHORT_CYCLE = "ui_short"
