@@ -99,7 +99,7 @@ MIGRATIONS: tuple[str, ...] = (
         expires_at REAL
     );
     """,
-    # 3: the simulated ICE's model and start condition of a run (issue 6); NULL / 0 = the
+    # 3: the simulated ICE's model and start condition of a run; NULL / 0 = the
     # vehicle config's own choice (runs from before this migration read that way too)
     """
     ALTER TABLE runs ADD COLUMN ice_model TEXT;

@@ -4,7 +4,7 @@
     python benchmarks/model_step.py --quick    # step cost only
     python benchmarks/model_step.py --profile  # where the time goes (cProfile, top 15)
     python benchmarks/model_step.py --ice compare --slice-s 120   # map vs thermal ICE step
-                                               # cost, alternating runs (issue 6)
+                                               # cost, alternating runs
 
 Prints median / p99 step cost (per-step perf_counter_ns, so it includes ~0.1 us of timer
 overhead) and, per cycle, wall time and real-time factor at dt = 1 ms. The machine is shared

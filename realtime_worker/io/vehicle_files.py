@@ -221,9 +221,9 @@ class StrategyCfg(_Strict):
     regen_speed_min_kmh: NonNeg
     recuperation_brake_force_n: NonNeg
     k0_start_capacity_nm: Pos
-    # warm-up (issue 6): no electric driving below this coolant temperature; None = off
+    # warm-up: no electric driving below this coolant temperature; None = off
     e_drive_min_coolant_temp_c: Annotated[float, Field(ge=-40, le=120)] | None = None
-    # warm-up (issue 6): ICE torque limit during catalyst heating (thermal ICE); None = off.
+    # warm-up: ICE torque limit during catalyst heating (thermal ICE); None = off.
     # 5..250 N m, as the live parameter (below ~5 N m the coupled ICE would only drag)
     cat_heating_ice_torque_max_nm: Annotated[
         float, Field(ge=5.0, le=250.0, strict=True, allow_inf_nan=False)] | None = None

@@ -70,7 +70,7 @@ class ZenohSettings(BaseModel):
     connect_retry_max_ms: int = Field(1000, ge=10, le=600_000)
     # Link lease: a peer that stops answering without closing its socket (hung, SIGSTOP, cable)
     # is dropped after it; 1.5 s (keep-alive every lease/4) so the backend shows a hung worker
-    # offline within 2 s (issue 4). A killed process closes its socket: seen at once.
+    # offline within 2 s. A killed process closes its socket: seen at once.
     lease_ms: int = Field(1500, ge=500, le=600_000)
     overrides: dict[str, Any] = Field(default_factory=dict)
 

@@ -65,7 +65,7 @@ class IceOnReason(IntFlag):
     STANDSTILL_CHARGE = 16
     MIN_ON_TIME = 32  # recently started: kept on to avoid toggling
     CONVENTIONAL = 64  # no electric drive in this topology
-    WARM_UP = 128  # coolant below StrategyParams.e_drive_min_coolant_temp_k (issue 6)
+    WARM_UP = 128  # coolant below StrategyParams.e_drive_min_coolant_temp_k
 
 
 class EcuOutput:

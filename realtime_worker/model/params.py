@@ -150,9 +150,9 @@ class StrategyParams:
     regen_speed_min_mps: float  # below this, friction brakes only
     recuperation_brake_force_n: float  # brake demand that shuts a running ICE off
     k0_start_capacity_nm: float
-    # warm-up (issue 6): no electric driving below this coolant temperature; -inf = off
+    # warm-up: no electric driving below this coolant temperature; -inf = off
     e_drive_min_coolant_temp_k: float = -math.inf
-    # warm-up (issue 6): ICE torque limit while the engine ECU heats the catalyst (the EM
+    # warm-up: ICE torque limit while the engine ECU heats the catalyst (the EM
     # carries the rest), so the retarded ignition can act; inf = off (the default)
     cat_heating_ice_torque_max_nm: float = math.inf
 

@@ -108,7 +108,7 @@ class RunSummary:
         e_in = e.fuel if e.fuel > 0.0 else max(e.bat_start - e.bat_end, 0.0)
         per100 = 100.0 / dist_km if dist_km > 0.0 else math.nan
         duration = sim.t_s
-        # thermal ICE (issue 6): end temperatures, rubbing friction work, network balance;
+        # thermal ICE: end temperatures, rubbing friction work, network balance;
         # None for the map / bench / FMU ICE (no thermal network in the model)
         th = sim.thermal
         acc_th = th.energy() if th is not None else None

@@ -348,7 +348,7 @@ class ThermalParams:
     pump_kg_s_per_rad_s: float = 1.8 / 628.3
     coolant_cp_j_kg_k: float = CP_COOLANT
     rated_speed_rad_s: float = 628.3  # reference for the FORCED conductances
-    thermostat_open_start_k: float = 360.15  # 87 degC (issue 6 / wax thermostat class)
+    thermostat_open_start_k: float = 360.15  # 87 degC (wax thermostat class)
     thermostat_open_full_k: float = 375.15  # 102 degC
     thermostat_leak_share: float = 0.03  # heater core / bleed flow past a closed thermostat
     # Radiator: UA = ua_still + ua_ref * (v_face / v_ref)^0.7 (fin-side convection exponent),

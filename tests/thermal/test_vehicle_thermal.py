@@ -1,4 +1,4 @@
-"""The thermal ICE inside the vehicle model (issue 6): conservation, warm-up, cold start, HEV.
+"""The thermal ICE inside the vehicle model: conservation, warm-up, cold start, HEV.
 
 Whole-cycle runs use dt = 10 ms (the thermal network updates every 10 ms anyway) to keep the
 suite short; the model's own tests run the 1 ms step.

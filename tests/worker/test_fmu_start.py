@@ -1,4 +1,4 @@
-"""The worker steps an FMU-backed ICE (issue 6): a toy engine FMU built in the test (pythonfmu,
+"""The worker steps an FMU-backed ICE: a toy engine FMU built in the test (pythonfmu,
 nothing binary committed) runs a cycle through a real worker process; a wrong mapping is
 refused by the start rpc before anything is written."""
 

@@ -1,4 +1,4 @@
-"""Start request with the thermal ICE (issue 6): the worker runs it; a missing FMU is refused."""
+"""Start request with the thermal ICE: the worker runs it; a missing FMU is refused."""
 
 from __future__ import annotations
 
