@@ -48,7 +48,7 @@ def test_stopped_run_shows_completion_and_partial_kpis(page: Any, stack: Stack) 
     wait_for(lambda: stack.api("otto").get(f"/api/runs/{run['id']}").json()["completion_pct"]
              is not None, 10.0, "completion in the run record")
     run = stack.api("otto").get(f"/api/runs/{run['id']}").json()
-    assert run["status"] == "finished" and run["partial"] is True
+    assert run["status"] == "finished" and run["partial"] is True, run
     pct = run["completion_pct"]
     assert 2.0 <= pct < 10.0, pct
     text = f"stopped at {int(pct)} % of the cycle"
