@@ -12,13 +12,12 @@ import pytest
 from playwright.sync_api import expect
 
 from tests.helpers import wait_for
-from tests.ui.conftest import ARTIFACTS, WORKER, Stack, login
+from tests.ui.conftest import WORKER, Stack, login, shot
 from tests.ui.test_console import start_short_run
 from tests.ui.test_run_detail import _idle
 
 pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(WORKER != "real", reason="the real worker's table")]
-SHOTS = ARTIFACTS
 
 
 def _status(stack: Stack, state: str) -> dict[str, Any]:
@@ -31,7 +30,7 @@ def _status(stack: Stack, state: str) -> dict[str, Any]:
 
 def _shot(page: Any, name: str) -> None:
     page.evaluate("window.scrollTo(0, 0)")
-    page.screenshot(path=str(SHOTS / f"i13-worker-{name}.png"))
+    shot(page, f"controls-{name}")
 
 
 def test_buttons_follow_the_workers_allowed_commands(page: Any, stack: Stack) -> None:

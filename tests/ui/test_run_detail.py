@@ -12,12 +12,11 @@ import pytest
 from playwright.sync_api import expect
 
 from tests.helpers import wait_for
-from tests.ui.conftest import ARTIFACTS, SHORT_CYCLE, WORKER, Stack, login, shot
+from tests.ui.conftest import SHORT_CYCLE, WORKER, Stack, login, shot
 
 pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(WORKER != "real", reason="parameters need the real worker")]
 PARAM = "soc_edrive_min"
-SHOTS = ARTIFACTS
 
 
 def _idle(stack: Stack) -> None:
@@ -100,7 +99,6 @@ def test_run_detail_page(page: Any, stack: Stack, two_runs: Any) -> None:
     }""")
     assert 38.0 < peak < 42.5, peak
     shot(page, "detail-run", full_page=True)
-    page.screenshot(path=f"{SHOTS}/detail-run.png", full_page=True)
 
 
 def test_compare_warns_on_completeness_and_parameter(page: Any, stack: Stack,
@@ -139,7 +137,6 @@ def test_compare_warns_on_completeness_and_parameter(page: Any, stack: Stack,
     }""")
     assert last[0] < 10.0 and last[1] >= 19.0, last
     shot(page, "detail-compare", full_page=True)
-    page.screenshot(path=f"{SHOTS}/detail-compare.png", full_page=True)
 
 
 def test_operator_units(page: Any, stack: Stack) -> None:

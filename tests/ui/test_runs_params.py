@@ -12,17 +12,10 @@ from typing import Any
 import pytest
 from playwright.sync_api import expect
 
-from tests.ui.conftest import ARTIFACTS, Stack, login, shot, wait_for
+from tests.ui.conftest import Stack, login, shot, wait_for
 
 pytestmark = pytest.mark.browser
-SHOTS = ARTIFACTS
 NAME = "soc_edrive_min"
-
-
-def _shot(page: Any, name: str, **kw: Any) -> None:
-    shot(page, name, **kw)
-    if SHOTS.is_dir():
-        page.screenshot(path=str(SHOTS / f"runs-{name}.png"), **kw)
 
 
 def _reset_all(stack: Stack) -> None:
@@ -54,7 +47,7 @@ def test_stopped_run_shows_completion_and_partial_kpis(page: Any, stack: Stack) 
     text = f"stopped at {int(pct)} % of the cycle"
     expect(page.locator("#run-line")).to_contain_text(text, timeout=10_000)
     page.evaluate("window.scrollTo(0, 0)")
-    _shot(page, "console-stopped")
+    shot(page, "console-stopped")
 
     page.get_by_role("link", name="History").click()
     row = page.locator(f'#runs tbody tr[data-run="{run["id"]}"]')
@@ -67,7 +60,7 @@ def test_stopped_run_shows_completion_and_partial_kpis(page: Any, stack: Stack) 
     expect(fuel).to_contain_text("— too short: 0.")
     expect(fuel).to_have_attribute("title", re.compile("too short for a per-distance figure"))
     assert "0.00 l/100 km" not in row.inner_text()
-    _shot(page, "history-stopped", full_page=True)
+    shot(page, "history-stopped", full_page=True)
     assert stack.api("otto").post(f"/api/benches/{stack.bench}/reset").status_code == 200
 
 
@@ -89,7 +82,7 @@ def test_parameters_page_marks_and_resets_an_edit_and_start_form_names_it(
     expect(row.locator(".tag.edited")).to_be_visible()
     expect(page.locator("#edited-count")).to_contain_text("1 value differs")
     expect(row.get_by_role("button", name=f"Reset {NAME} to its default")).to_be_enabled()
-    _shot(page, "params-edited", full_page=True)
+    shot(page, "params-edited", full_page=True)
 
     # the console's start form names it before Start is pressed
     page.get_by_role("link", name="Console").click()
@@ -99,7 +92,7 @@ def test_parameters_page_marks_and_resets_an_edit_and_start_form_names_it(
         f"{NAME} {new} % (default {default} %)")
     expect(page.locator("#why-start")).to_contain_text("1 edited parameter")
     page.evaluate("document.getElementById('edited-params').scrollIntoView({block: 'center'})")
-    _shot(page, "console-start-form-edited")
+    shot(page, "console-start-form-edited")
 
     # reset it on the Parameters page: the mark goes, the console says defaults
     page.get_by_role("link", name="Parameters").click()
@@ -109,7 +102,7 @@ def test_parameters_page_marks_and_resets_an_edit_and_start_form_names_it(
     expect(row).to_have_attribute("data-edited", "false")
     expect(row.get_by_role("textbox")).to_have_value(default)
     expect(page.locator("#reset-all")).to_be_disabled()
-    _shot(page, "params-reset", full_page=True)
+    shot(page, "params-reset", full_page=True)
     page.get_by_role("link", name="Console").click()
     expect(page.locator("#edited-params")).to_have_text(
         re.compile("the vehicle's defaults \\(none edited\\)"))

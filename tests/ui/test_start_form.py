@@ -12,24 +12,13 @@ import pytest
 from playwright.sync_api import expect
 
 from realtime_worker.contract import IceModel, IceSource, Pace
-from tests.ui.conftest import ARTIFACTS, SHORT_CYCLE, Stack, login, shot
+from tests.ui.conftest import SHORT_CYCLE, Stack, login, shot
 
 pytestmark = pytest.mark.browser
-SHOTS = ARTIFACTS
 
 
 def _options(page: Any, select_id: str) -> list[str]:
     return list(page.eval_on_selector(f"#{select_id}", "s => [...s.options].map(o => o.value)"))
-
-
-def _save(page: Any, name: str, **kw: Any) -> None:
-    """A screenshot of the page (or of one element) into test-artifacts/ui/ and the notes."""
-    if hasattr(page, "goto"):
-        shot(page, name, **kw)
-    try:
-        page.screenshot(path=f"{SHOTS}/i13-runspec-{name}.png", **kw)
-    except OSError:  # the notes folder is this machine's, not the project's
-        pass
 
 
 def test_start_form_from_the_schema_and_a_run_with_its_spec(page: Any, stack: Stack) -> None:
@@ -73,7 +62,7 @@ def test_start_form_from_the_schema_and_a_run_with_its_spec(page: Any, stack: St
     temp.fill("10")
     card = page.locator('section[aria-labelledby="start-title"]')
     card.scroll_into_view_if_needed()
-    _save(card, "start-form-thermal")
+    shot(card, "start-form-thermal")
     # out of the schema's bounds: refused in the browser, naming the field and its range
     temp.fill("200")
     page.get_by_role("button", name="Start run").click()
@@ -86,7 +75,7 @@ def test_start_form_from_the_schema_and_a_run_with_its_spec(page: Any, stack: St
     page.get_by_label("Pace", exact=True).select_option("accelerated")
     page.get_by_label("Speed factor", exact=True).fill("4")
     expect(page.locator("#why-start")).to_contain_text(f"{SHORT_CYCLE} · golf_gte_p2 · map ICE")
-    _save(page, "start-form")
+    shot(page, "start-form")
     page.get_by_role("button", name="Start run").click()
     expect(page.locator("#state .badge")).to_have_text("running")
     run_id = str(stack.api("otto").get(f"/api/benches/{stack.bench}").json()["status"]["run_id"])
@@ -100,4 +89,4 @@ def test_start_form_from_the_schema_and_a_run_with_its_spec(page: Any, stack: St
     expect(spec.locator('dd[data-spec="ice_model"]')).to_have_text("map")
     expect(spec.locator('dd[data-spec="speed_factor"]')).to_have_text("4")
     expect(spec.locator('dd[data-spec="start_temp_c"]')).to_have_count(0)  # null: left out
-    _save(page, "run-detail", full_page=True)
+    shot(page, "run-detail", full_page=True)
