@@ -12,7 +12,6 @@ from fastapi.testclient import TestClient
 
 from backend.app import create_app
 from backend.launcher import launch
-from backend.settings import Settings
 from tests.backend.conftest import free_port, make_settings
 from tests.ui.conftest import BASE_ARGS, CHROMIUM
 
@@ -20,8 +19,7 @@ pytestmark = pytest.mark.timeout(120)
 
 
 def test_docs_page_needs_no_network(tmp_path: Path) -> None:
-    app = create_app(Settings(data_dir=tmp_path, database_path=tmp_path / "db.sqlite3",
-                              rerun_enabled=False))
+    app = create_app(make_settings(tmp_path, free_port()))
     with TestClient(app) as c:
         page = c.get("/docs")
         assert page.status_code == 200
