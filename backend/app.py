@@ -109,7 +109,7 @@ def create_app(settings: Settings, link: BenchLink | None = None,
         the_link = link if link is not None else _default_link(settings)
         hub = LiveHub()
         fleet = Fleet(the_link, repo, hub, settings.bench_stale_s, settings.runs_dir,
-                      settings.rpc_timeout_s)
+                      settings.rpc_timeout_s, settings.bench_forget_s)
         copies = RunCopies(the_link, repo, settings.runs_dir,
                            chunk_bytes=settings.transfer_chunk_bytes,
                            timeout_s=settings.transfer_timeout_s,

@@ -141,6 +141,11 @@ MIGRATIONS: tuple[str, ...] = (
     ALTER TABLE runs DROP COLUMN fmu_path;
     ALTER TABLE runs DROP COLUMN fmu_mapping_path;
     """,
+    # 7: the boot id of the worker process that ran a run (its first status naming the run);
+    # a run lost with its worker is running again only when that same boot reports it
+    """
+    ALTER TABLE runs ADD COLUMN worker_boot TEXT;
+    """,
 )
 
 

@@ -3,7 +3,11 @@
 Boundary: fed by `BenchLink` callbacks (zenoh threads) and a watchdog thread; writes run status,
 events and alarms to the repository and the live hub. A bench is offline when its liveliness
 token goes away or its status has been silent for `bench_stale_s` (the worker publishes at
-2 Hz), whichever comes first; its active runs are then marked aborted ("worker lost").
+2 Hz), whichever comes first; its active runs are then marked aborted ("worker lost"). Such a
+run is active again (with its owner's lock) when the worker boot that ran it (the run's
+`worker_boot`, from its first status) reports it active: the worker was hung or cut off, not
+gone. A bench is known only from its liveliness token (`backend/zenoh_link.py` passes on
+nothing else); one offline for `bench_forget_s` without a lock is no longer listed.
 
 Run results: the worker's files reach `data/runs/<run_id>/` through `backend/run_copies.py`
 (fetched at the run's end and whenever its bench comes alive); `read_results` and the
@@ -30,7 +34,7 @@ from typing import Any
 from backend.link import BenchLink, as_dict
 from backend.live import LiveHub, decimate
 from backend.locks import BenchLock, BenchLocks
-from backend.repos import Repo, RunStatus
+from backend.repos import Repo, Run, RunStatus
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +59,7 @@ class BenchView:
     last_seen: float = 0.0
     status: dict[str, Any] = field(default_factory=dict)
     lock: BenchLock | None = None
+    run_boot: tuple[str, str] | None = None  # (run id, boot) last recorded with the run
 
     @property
     def lock_owner(self) -> str | None:
@@ -87,8 +92,10 @@ def _split(args: tuple[Any, ...]) -> tuple[str, Any]:
 
 class Fleet:
     def __init__(self, link: BenchLink, repo: Repo, hub: LiveHub, stale_s: float,
-                 runs_dir: Path, schema_timeout_s: float = 2.0) -> None:
+                 runs_dir: Path, schema_timeout_s: float = 2.0,
+                 forget_s: float = 600.0) -> None:
         self.link = link
+        self.forget_s = forget_s
         self.runs_dir = runs_dir
         self.schema_timeout_s = schema_timeout_s
         # bench -> (schema hash, channel names); fetched off the zenoh threads.
@@ -160,6 +167,16 @@ class Fleet:
         view = self.view(bench)
         return view is not None and view.alive
 
+    def reported_state(self, bench: str, run_id: str) -> str | None:
+        """The active state the bench's worker last reported for ``run_id`` (alive or not:
+        a hung worker may still be recording), else None."""
+        view = self.view(bench)
+        if view is None or view.status.get("run_id") != run_id:
+            return None
+        state = str(view.status.get("state", ""))
+        run_state = _STATE_TO_RUN.get(state)
+        return state if run_state is not None and run_state.is_active else None
+
     # locks ------------------------------------------------------------------------------
     def acquire_lock(self, bench: str, username: str, ttl_s: float | None = None
                      ) -> BenchLock | None:
@@ -183,7 +200,8 @@ class Fleet:
         return lock.owner if lock is not None else None
 
     # callbacks (zenoh threads) -----------------------------------------------------------
-    def _touch(self, bench: str) -> BenchView:
+    def _touch(self, bench: str) -> tuple[BenchView, bool]:
+        """The bench's view, seen now; and whether it was alive before."""
         with self._lock:
             view = self._views.setdefault(bench, BenchView(bench))
             was_alive = view.alive
@@ -191,7 +209,7 @@ class Fleet:
             view.last_seen = time.monotonic()
         if not was_alive:
             self.hub.set_alive(bench, True)
-        return view
+        return view, was_alive
 
     def _on_liveliness(self, bench: str, alive: bool) -> None:
         if alive:
@@ -199,7 +217,7 @@ class Fleet:
             self._fetch_schema(bench)
             for sink in self._alive_sinks:
                 sink(bench)
-        else:
+        elif self.view(bench) is not None:
             self._mark_offline(bench, "liveliness token dropped")
 
     def _on_status(self, *args: Any) -> None:
@@ -207,7 +225,8 @@ class Fleet:
         if not bench:
             return
         status: dict[str, Any] = plain(raw)
-        view = self._touch(bench)
+        view, was_alive = self._touch(bench)
+        self._record_boot(view, status)
         with self._lock:
             previous = view.status
             view.status = status
@@ -220,7 +239,7 @@ class Fleet:
                 # first status after a restart is no transition: _sync_run decides then.
                 self.locks.clear(bench)
         self.hub.set_status(bench, status)
-        self._sync_run(bench, previous, status)
+        self._sync_run(bench, previous, status, fresh=not was_alive)
         for sink in self._status_sinks:
             sink(bench, status)
 
@@ -300,12 +319,26 @@ class Fleet:
             run_id = None if view is None else view.status.get("run_id")
         return str(run_id) if run_id else None
 
-    def _sync_run(self, bench: str, previous: dict[str, Any], status: dict[str, Any]) -> None:
+    def _record_boot(self, view: BenchView, status: dict[str, Any]) -> None:
+        """Keep with the run which worker boot runs it (once per run and boot)."""
+        run_id, boot = status.get("run_id"), status.get("boot")
+        if not run_id or not boot or view.run_boot == (run_id, boot):
+            return
+        try:
+            self.repo.set_run_boot(str(run_id), str(boot))
+            view.run_boot = (str(run_id), str(boot))
+        except Exception:
+            log.exception("could not record the boot of run %s", run_id)
+
+    def _sync_run(self, bench: str, previous: dict[str, Any], status: dict[str, Any],
+                  fresh: bool = False) -> None:
+        """The run's status in history from the worker's; ``fresh``: the first status since
+        the bench was offline, which is compared with history even if unchanged."""
         run_id = status.get("run_id")
         state = str(status.get("state", ""))
         if not run_id:
             return
-        if previous.get("run_id") == run_id and previous.get("state") == state:
+        if not fresh and previous.get("run_id") == run_id and previous.get("state") == state:
             return
         new = _STATE_TO_RUN.get(state)
         if new is None:
@@ -313,6 +346,10 @@ class Fleet:
         try:
             run = self.repo.get_run(str(run_id))
             if run is None or run.status == new:
+                return
+            if new.is_active and not run.status.is_active:
+                # Over in history: only a run lost with this very worker boot comes back.
+                self._recover(bench, run, new, status)
                 return
             results = None if new.is_active else self.read_results(str(run_id))
             alarms = status.get("alarms") or []
@@ -332,6 +369,25 @@ class Fleet:
                     sink(bench, str(run_id))
         except Exception:
             log.exception("could not record status of run %s", run_id)
+
+    def _recover(self, bench: str, run: Run, new: RunStatus, status: dict[str, Any]) -> None:
+        boot = str(status.get("boot") or "")
+        if not (run.status is RunStatus.aborted and run.status_reason == WORKER_LOST
+                and boot and run.worker_boot == boot):
+            log.warning("bench %s (boot %s) reports run %s %s, which ended as %s (%s): "
+                        "ignored", bench, boot or "?", run.id, status.get("state"),
+                        run.status, run.status_reason)
+            return
+        self.repo.recover_run(run.id, new)
+        text = f"run {status.get('state')} again: worker boot {boot} reports it"
+        if run.started_by:
+            replaced = self.locks.give(bench, run.started_by)
+            text += f"; lock back to {run.started_by}" + (
+                f" (was {replaced.owner}'s)" if replaced is not None else "")
+        log.warning("bench %s: %s", bench, text)
+        self.repo.add_event(bench, run.id, "worker_back", text, status.get("t_s"))
+        self.hub.add_event(bench, {"kind": "worker_back", "message": text, "run_id": run.id,
+                                   "t_s": status.get("t_s")})
 
     def settle_from_copy(self, bench: str, run_id: str) -> None:
         """The copy of the worker's run.json arrived: its KPIs, and its end for a run this
@@ -474,3 +530,14 @@ class Fleet:
                          if v.alive and now - v.last_seen > self.stale_s]
             for bench in stale:
                 self._mark_offline(bench, f"no status for {self.stale_s:.1f} s")
+            self._forget(now)
+
+    def _forget(self, now: float) -> None:
+        """Drop benches offline for ``forget_s`` whose lock (if any) has gone."""
+        with self._lock:
+            gone = [v.name for v in self._views.values() if not v.alive
+                    and now - v.last_seen > self.forget_s and self.locks.get(v.name) is None]
+            for bench in gone:
+                del self._views[bench]
+        for bench in gone:
+            log.info("bench %s forgotten: offline for %.0f s", bench, self.forget_s)

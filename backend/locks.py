@@ -88,6 +88,16 @@ class BenchLocks:
             self._drop(bench)
             return None
 
+    def give(self, bench: str, owner: str) -> BenchLock | None:
+        """Lock the bench for ``owner`` until released, whoever holds it: the run the owner
+        started is running again. Returns the lock of someone else it replaced, if any."""
+        with self._mutex:
+            held = self._live(bench)
+            lock = BenchLock(bench, owner, self.clock())
+            self.repo.put_lock(lock.bench, lock.owner, lock.since, lock.expires_at)
+            self._locks[bench] = lock
+            return held if held is not None and held.owner != owner else None
+
     def clear(self, bench: str) -> None:
         """The run the lock protected has ended (or its worker was lost)."""
         with self._mutex:

@@ -76,6 +76,7 @@ class Run:
     # defaults ({name: {value, default}}); None for runs from before they were recorded.
     params: dict[str, Any] | None = None
     params_edited: dict[str, Any] | None = None
+    worker_boot: str | None = None  # the boot of the worker that ran it (None: not seen yet)
 
     @property
     def ice_model(self) -> str | None:
@@ -146,6 +147,7 @@ def _run(row: Any) -> Run:
         recording_path=row["recording_path"],
         params=_json_or_none(row["params_json"]),
         params_edited=_json_or_none(row["params_edited_json"]),
+        worker_boot=row["worker_boot"],
     )
 
 
@@ -290,6 +292,19 @@ class Repo:
         if sets:
             self.db.connect().execute(
                 f"UPDATE runs SET {', '.join(sets)} WHERE id = ?", (*args, run_id))
+
+    def set_run_boot(self, run_id: str, boot: str) -> None:
+        """The boot of the worker that runs it: the first one to report it stays."""
+        self.db.connect().execute(
+            "UPDATE runs SET worker_boot = ? WHERE id = ? AND worker_boot IS NULL",
+            (boot, run_id))
+
+    def recover_run(self, run_id: str, status: RunStatus) -> None:
+        """A run given up with its worker is active again: no reason, no end."""
+        assert status.is_active
+        self.db.connect().execute(
+            "UPDATE runs SET status = ?, status_reason = NULL, ended_at = NULL WHERE id = ?",
+            (status.value, run_id))
 
     def set_run_params(self, run_id: str, params: dict[str, Any],
                        edited: dict[str, Any]) -> None:

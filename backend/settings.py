@@ -38,6 +38,8 @@ class Settings(BaseSettings):
     rpc_timeout_s: float = Field(default=2.0, gt=0)
     # A bench with no liveliness token or no status for this long is offline.
     bench_stale_s: float = Field(default=1.5, gt=0)
+    # A bench offline this long (and not locked) is no longer listed.
+    bench_forget_s: float = Field(default=600.0, gt=0)
     # Rerun server + web viewer: its own process, bound to loopback.
     rerun_enabled: bool = True
     rerun_bind: str = "127.0.0.1"

@@ -12,6 +12,18 @@ exception in a callback is logged (first few with traceback) and counted, never 
 zenoh. ``benches()`` and ``stats`` are safe from any thread. ``call`` and ``get_schema`` block
 the calling thread for at most ``timeout_s`` (run them in a thread pool from async code).
 
+Trust: a worker's liveliness token is ``hevbench/{bench}/alive/{boot}``; the newest token of a
+bench names its alive boot (a restarted worker's new token replaces the old one, whose lease
+may outlive it). A status, event or telemetry batch is passed on only if it carries that boot
+(``Status.boot``, ``Event.boot``, ``TelemetryBatch.stream_id``) and a fresh ``seq``: for status
+and telemetry, above the last one taken from that boot (order matters: an older status would
+undo a newer one); for events, one not taken before (the last ``EVENT_SEQ_WINDOW`` seqs are
+remembered, anything older is stale). Anything else (no token, another boot, a replayed or
+stale message) is dropped, logged (first few) and counted in ``stats`` (``untrusted``,
+``replayed``). A bench named only by such messages never appears in ``benches()``. With the
+zenoh access control (docs/deployment.md) only the worker's identity may publish these keys;
+this check is the layer under it, against replays and stale or forged messages.
+
 Gap counting: per bench and telemetry ``stream_id``, a batch whose ``seq`` skips ahead adds the
 skipped count to ``BenchInfo.telemetry_missed`` (batches dropped by the worker, by zenoh's DROP
 congestion control, or lost while this process was slow). A new ``stream_id`` (restarted worker)
@@ -23,6 +35,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any, TypeVar
@@ -35,6 +48,7 @@ from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
+EVENT_SEQ_WINDOW = 4096  # event seqs remembered per bench to refuse replays
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,12 +60,15 @@ class BenchInfo:
     last_seen_wall_s: float  # time.time() of the same
     telemetry_received: int = 0
     telemetry_missed: int = 0
+    boot: str | None = None  # the alive boot: the newest liveliness token's
 
 
 @dataclass(frozen=True, slots=True)
 class LinkStats:
     decode_errors: int
     callback_errors: int
+    untrusted: int = 0  # no liveliness token, or another boot than the alive one
+    replayed: int = 0  # seq not above the last one taken from the boot (replayed, stale)
 
 
 class LinkError(RuntimeError):
@@ -68,10 +85,15 @@ class ZenohLink:
         self._lock = threading.Lock()
         self._benches: dict[str, BenchInfo] = {}
         self._streams: dict[str, tuple[str, int]] = {}  # bench -> (stream_id, next seq)
+        self._boots: dict[str, list[str]] = {}  # bench -> boots with a token, newest last
+        self._last_seq: dict[tuple[str, c.Topic], tuple[str, int]] = {}  # -> (boot, seq)
+        self._event_seqs: dict[str, tuple[str, deque[int], set[int]]] = {}  # bench -> boot's
         self._cbs: dict[str, list[Callable[..., None]]] = {
             "status": [], "telemetry": [], "event": [], "liveliness": []}
         self._decode_errors = 0
         self._callback_errors = 0
+        self._untrusted = 0
+        self._replayed = 0
         self._session: Any = None
         self._decls: list[Any] = []
 
@@ -128,7 +150,8 @@ class ZenohLink:
 
     @property
     def stats(self) -> LinkStats:
-        return LinkStats(self._decode_errors, self._callback_errors)
+        return LinkStats(self._decode_errors, self._callback_errors, self._untrusted,
+                         self._replayed)
 
     # ------------------------------------------------------------ queries
 
@@ -236,15 +259,57 @@ class ZenohLink:
 
     def _on_alive_sample(self, sample: zenoh.Sample) -> None:
         try:
-            bench = c.bench_from_key(str(sample.key_expr), c.Topic.ALIVE)
+            bench, boot = c.alive_from_key(str(sample.key_expr))
         except c.ContractError as exc:
             self._decode_errors += 1
             log.warning("ignoring liveliness token %s: %s", sample.key_expr, exc)
             return
-        alive = sample.kind == zenoh.SampleKind.PUT
         with self._lock:
-            self._touch(bench, alive=alive)
+            boots = self._boots.setdefault(bench, [])
+            if boot in boots:
+                boots.remove(boot)
+            if sample.kind == zenoh.SampleKind.PUT:
+                boots.append(boot)
+            alive = bool(boots)
+            self._touch(bench, alive=alive, boot=boots[-1] if boots else None)
         self._dispatch("liveliness", bench, alive)
+
+    def _trusted(self, bench: str, topic: c.Topic, boot: str, seq: int) -> bool:
+        """Whether a message of ``topic`` from ``boot`` with ``seq`` is the alive boot's next
+        (see Trust above); called under the lock, records ``seq`` when it is."""
+        boots = self._boots.get(bench)
+        if not boots or boots[-1] != boot:
+            self._untrusted += 1
+            if self._untrusted <= 5:
+                log.warning("dropping %s on %s from boot %r: the alive boot is %s",
+                            topic.value, bench, boot, boots[-1] if boots else "none (no token)")
+            return False
+        if topic is c.Topic.EVENTS:
+            fresh = self._fresh_event(bench, boot, seq)
+        else:
+            last = self._last_seq.get((bench, topic))
+            fresh = last is None or last[0] != boot or seq > last[1]
+            if fresh:
+                self._last_seq[(bench, topic)] = (boot, seq)
+        if not fresh:
+            self._replayed += 1
+            if self._replayed <= 5:
+                log.warning("dropping %s on %s: seq %d of boot %s taken before or stale "
+                            "(replayed)", topic.value, bench, seq, boot)
+        return fresh
+
+    def _fresh_event(self, bench: str, boot: str, seq: int) -> bool:
+        known = self._event_seqs.get(bench)
+        if known is None or known[0] != boot:
+            known = self._event_seqs[bench] = (boot, deque(), set())
+        _, order, seen = known
+        if seq in seen or (len(order) == EVENT_SEQ_WINDOW and seq < min(order)):
+            return False
+        if len(order) == EVENT_SEQ_WINDOW:
+            seen.discard(order.popleft())
+        order.append(seq)
+        seen.add(seq)
+        return True
 
     def _on_status_sample(self, sample: zenoh.Sample) -> None:
         got = self._decode(sample, c.Topic.STATUS, c.decode_status)
@@ -252,6 +317,8 @@ class ZenohLink:
             return
         bench, status = got
         with self._lock:
+            if not self._trusted(bench, c.Topic.STATUS, status.boot, status.seq):
+                return
             self._touch(bench, status=status)
         self._dispatch("status", bench, status)
 
@@ -261,6 +328,8 @@ class ZenohLink:
             return
         bench, batch = got
         with self._lock:
+            if not self._trusted(bench, c.Topic.TELEMETRY, batch.stream_id, batch.seq):
+                return
             stream, nxt = self._streams.get(bench, (batch.stream_id, batch.seq))
             missed = batch.seq - nxt if stream == batch.stream_id and batch.seq > nxt else 0
             old = self._benches.get(bench)
@@ -277,5 +346,7 @@ class ZenohLink:
             return
         bench, event = got
         with self._lock:
+            if not self._trusted(bench, c.Topic.EVENTS, event.boot, event.seq):
+                return
             self._touch(bench)
         self._dispatch("event", bench, event)

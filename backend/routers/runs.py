@@ -22,7 +22,7 @@ from fastapi.responses import FileResponse, Response
 from pydantic import BaseModel
 
 from backend.deps import Operator, Services, ServicesDep, Viewer, checked_name, current_user
-from backend.repos import Run, RunStatus
+from backend.repos import Role, Run, RunStatus, User
 from backend.run_copies import describe, read_transfer
 from backend.schemas import (
     FileCopyOut,
@@ -246,15 +246,41 @@ def export_csv(run_id: str, _: Viewer, svc: ServicesDep,
     return FileResponse(out, media_type="text/csv", filename=f"{run_id}.csv")
 
 
+def _delete_refusal(svc: Services, run: Run, user: User) -> tuple[int, str] | None:
+    """Why ``user`` may not delete ``run`` now (HTTP status, reason), else None."""
+    if run.started_by != user.username and not user.role.at_least(Role.admin):
+        return (status.HTTP_403_FORBIDDEN,
+                f"run {run.id} was started by {run.started_by}: only they or an admin may "
+                "delete it")
+    if run.status.is_active:
+        return status.HTTP_409_CONFLICT, f"run {run.id} is {run.status}"
+    state = svc.fleet.reported_state(run.bench, run.id)
+    if state is not None:
+        return (status.HTTP_409_CONFLICT,
+                f"run {run.id}: the worker of bench {run.bench} last reported it {state} "
+                "(it may still be recording)")
+    if svc.copies.current == run.id:
+        return (status.HTTP_409_CONFLICT,
+                f"run {run.id}: its files are being copied from the worker; try again later")
+    return None
+
+
 @router.delete("/{run_id}", response_model=Message)
 def delete_run(run_id: str, user: Operator, svc: ServicesDep,
                confirm: Annotated[str, Query(description="repeat the run id")] = "") -> Message:
+    """Delete a run and the backend's copy of its files: its owner or an admin, never while
+    it is active (here or as the worker last reported it) or being copied. Every attempt
+    goes to the bench's audit trail (``name`` "run.delete")."""
     run = _get(svc, run_id)
     if confirm != run.id:
         raise HTTPException(status.HTTP_400_BAD_REQUEST,
                             f"to delete, repeat the run id: ?confirm={run.id}")
-    if run.status.is_active:
-        raise HTTPException(status.HTTP_409_CONFLICT, f"run {run.id} is {run.status}")
+    refusal = _delete_refusal(svc, run, user)
+    svc.repo.audit(username=user.username, bench=run.bench, run_id=run.id, name="run.delete",
+                   old=run.status.value, new=None, accepted=refusal is None,
+                   reason=refusal[1] if refusal is not None else None)
+    if refusal is not None:
+        raise HTTPException(*refusal)
     folder = svc.settings.runs_dir.resolve() / run.id
     svc.repo.delete_run(run.id)
     if folder.is_dir():

@@ -5,10 +5,10 @@ this module; no other file builds key expressions or msgpack payloads.
 
 Keys (``{bench}`` matches ``[a-z0-9_-]{1,32}``)::
 
-    hevbench/{bench}/alive          liveliness token of the worker
-    hevbench/{bench}/status         Status, on change and at 2 Hz
-    hevbench/{bench}/telemetry      TelemetryBatch, 50 Hz
-    hevbench/{bench}/events         Event
+    hevbench/{bench}/alive/{boot}   liveliness token of the worker (one boot id per start)
+    hevbench/{bench}/status         Status, on change and at 2 Hz (boot id and seq stamped)
+    hevbench/{bench}/telemetry      TelemetryBatch, 50 Hz (stream id = boot id)
+    hevbench/{bench}/events         Event (boot id and seq stamped)
     hevbench/{bench}/schema         queryable -> Schema
     hevbench/{bench}/rpc/{method}   queryables -> RpcReply
     hevbench/{bench}/runs/{run_id}/manifest      queryable -> RunManifest (finished runs)
@@ -27,12 +27,22 @@ ICE-ECU parameters the worker publishes and the virtual bench's ECU enforces) an
 """
 
 from ._codec import VERSION, ContractError, ParamValue
-from .ids import BENCH_RE, RUN_ID_RE, new_run_id, validate_bench, validate_run_id
+from .ids import (
+    BENCH_RE,
+    BOOT_RE,
+    RUN_ID_RE,
+    new_boot_id,
+    new_run_id,
+    validate_bench,
+    validate_boot,
+    validate_run_id,
+)
 from .keys import (
     PREFIX,
     RUN_FILES,
     RpcMethod,
     Topic,
+    alive_from_key,
     alive_key,
     bench_from_key,
     events_key,
@@ -149,6 +159,10 @@ __all__ = [
     "run_query_from_key",
     "runs_wildcard",
     "validate_run_id",
+    "validate_boot",
+    "new_boot_id",
+    "BOOT_RE",
+    "alive_from_key",
     "ChannelDef",
     "ContractError",
     "ErrorCode",

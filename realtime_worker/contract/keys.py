@@ -7,7 +7,7 @@ from enum import StrEnum
 from typing import Final
 
 from ._codec import ContractError
-from .ids import validate_bench, validate_run_id
+from .ids import validate_bench, validate_boot, validate_run_id
 
 PREFIX: Final = "hevbench"
 # The files of a finished run the worker serves (``runs/{run_id}/files/{name}``)
@@ -37,8 +37,18 @@ def _key(bench: str, topic: Topic) -> str:
     return f"{PREFIX}/{validate_bench(bench)}/{topic.value}"
 
 
-def alive_key(bench: str) -> str:
-    return _key(bench, Topic.ALIVE)
+def alive_key(bench: str, boot: str) -> str:
+    """The worker's liveliness token: one per boot, so the backend knows which process a
+    status, event or telemetry batch must come from (``Status.boot``)."""
+    return f"{_key(bench, Topic.ALIVE)}/{validate_boot(boot)}"
+
+
+def alive_from_key(key: str) -> tuple[str, str]:
+    """(bench, boot id) of a liveliness token's key."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[0] != PREFIX or parts[2] != Topic.ALIVE.value:
+        raise ContractError(f"key {key!r} is not {PREFIX}/<bench>/alive/<boot>")
+    return validate_bench(parts[1]), validate_boot(parts[3])
 
 
 def status_key(bench: str) -> str:
@@ -75,8 +85,9 @@ def rpc_wildcard(bench: str) -> str:
 
 
 def wildcard(topic: Topic) -> str:
-    """Key expression matching ``topic`` of every bench, e.g. ``hevbench/*/status``."""
-    return f"{PREFIX}/*/{topic.value}"
+    """Key expression matching ``topic`` of every bench, e.g. ``hevbench/*/status``
+    (``hevbench/*/alive/*`` for the liveliness tokens of every boot)."""
+    return f"{PREFIX}/*/{topic.value}" + ("/*" if topic is Topic.ALIVE else "")
 
 
 def parse_method(method: RpcMethod | str) -> RpcMethod:

@@ -64,8 +64,11 @@ class LoopStats:
 
 @dataclass(frozen=True, slots=True)
 class Status:
-    """Run state snapshot. ``seq``, ``wall_time_s`` and the drop counters are stamped by the
-    worker transport when it publishes; the loop leaves them at their defaults."""
+    """Run state snapshot. ``boot``, ``seq``, ``wall_time_s`` and the drop counters are
+    stamped by the worker transport when it publishes; the loop leaves them at their defaults.
+    ``boot`` is the id in the worker's liveliness token and ``seq`` counts the statuses of that
+    boot (0, 1, 2, ...): the backend takes a status only from the bench's alive boot and with a
+    ``seq`` above the last one it took, so a replayed or stale status changes nothing."""
 
     state: RunState
     run_id: str | None = None
@@ -90,6 +93,7 @@ class Status:
     # from these and keep no copy of the state table. A worker from before them sends neither.
     allowed: tuple[RpcMethod, ...] = ()
     refused: Mapping[RpcMethod, str] = field(default_factory=dict)
+    boot: str = ""
 
 
 _LOOP_FIELDS: Final = ("overruns", "late_100us", "late_1ms", "jitter_p99_us", "step_p99_us")
@@ -102,7 +106,7 @@ def encode_status(s: Status) -> bytes:
         "t_s": s.t_s, "progress": s.progress, "hev_mode": s.hev_mode, "gear": s.gear,
         "alarms": list(s.alarms),
         "loop": {k: getattr(lp, k) for k in _LOOP_FIELDS},
-        "seq": s.seq, "wall_time_s": s.wall_time_s,
+        "boot": s.boot, "seq": s.seq, "wall_time_s": s.wall_time_s,
         "telemetry_dropped": s.telemetry_dropped, "events_lost": s.events_lost,
         "pace": None if s.pace is None else s.pace.value, "speed_factor": s.speed_factor,
         "allowed": [m.value for m in s.allowed],
@@ -145,7 +149,8 @@ def decode_status(data: bytes) -> Status:
         state=r.enum("state", RunState), run_id=r.str_("run_id", True),
         cycle=r.str_("cycle", True), t_s=r.float_("t_s"), progress=r.float_("progress", 0, 1),
         hev_mode=r.str_("hev_mode"), gear=r.int_("gear"), alarms=r.str_list("alarms"),
-        loop=loop, seq=r.int_("seq", 0), wall_time_s=r.float_("wall_time_s"),
+        loop=loop, boot=r.str_("boot"), seq=r.int_("seq", 0),
+        wall_time_s=r.float_("wall_time_s"),
         telemetry_dropped=r.int_("telemetry_dropped", 0), events_lost=r.int_("events_lost", 0),
         # optional: a worker from before they were added does not send them
         pace=r.enum("pace", Pace) if r.has("pace") and r.raw("pace") is not None else None,
@@ -222,8 +227,8 @@ def decode_telemetry(data: bytes) -> TelemetryBatch:
 @dataclass(frozen=True, slots=True)
 class Event:
     """``t_s`` is model time, ``wall_time_s`` Unix time; ``data`` holds msgpack-able values
-    (e.g. ``{"name": ..., "old": ..., "new": ...}`` for a param event). ``seq`` is stamped by
-    the transport."""
+    (e.g. ``{"name": ..., "old": ..., "new": ...}`` for a param event). ``boot`` and ``seq``
+    (the events of that boot, counted from 0) are stamped by the transport, as on Status."""
 
     t_s: float
     wall_time_s: float
@@ -233,13 +238,14 @@ class Event:
     data: Mapping[str, Any] = field(default_factory=dict)
     run_id: str | None = None
     seq: int = 0
+    boot: str = ""
 
 
 def encode_event(e: Event) -> bytes:
     return pack("event", {
         "v": VERSION, "t_s": e.t_s, "wall_time_s": e.wall_time_s, "kind": e.kind.value,
         "severity": e.severity.value, "text": e.text, "data": dict(e.data),
-        "run_id": e.run_id, "seq": e.seq,
+        "run_id": e.run_id, "boot": e.boot, "seq": e.seq,
     })
 
 
@@ -248,7 +254,7 @@ def decode_event(data: bytes) -> Event:
     e = Event(
         t_s=r.float_("t_s"), wall_time_s=r.float_("wall_time_s"), kind=r.enum("kind", EventKind),
         severity=r.enum("severity", Severity), text=r.str_("text"), data=r.map_("data"),
-        run_id=r.str_("run_id", True), seq=r.int_("seq", 0),
+        run_id=r.str_("run_id", True), boot=r.str_("boot"), seq=r.int_("seq", 0),
     )
     r.done()
     return e

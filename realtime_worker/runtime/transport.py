@@ -28,7 +28,6 @@ query's QoS, so the backend queries with BLOCK (see ``backend/zenoh_link.py``).
 from __future__ import annotations
 
 import logging
-import os
 import queue
 import threading
 import time
@@ -89,7 +88,9 @@ class WorkerTransport:
         self._dt_s = step_s * decimation
         self._decimation = decimation
         self._dtype = np.dtype(telemetry_dtype)
-        self._stream_id = os.urandom(8).hex()
+        # This transport's boot id: its liveliness token's last key chunk, stamped on every
+        # status and event, and the telemetry stream id.
+        self.boot = c.new_boot_id()
         self._schema_lock = threading.Lock()
         self._schema = schema
         self._schema_bytes = c.encode_schema(schema)
@@ -159,7 +160,7 @@ class WorkerTransport:
             self._results_thread.start()
             self._decls.append(s.declare_queryable(c.runs_wildcard(b), self._on_results))
         # Declared last: a backend that sees the bench alive can use all of it at once.
-        self._decls.append(s.liveliness().declare_token(c.alive_key(b)))
+        self._decls.append(s.liveliness().declare_token(c.alive_key(b, self.boot)))
 
     def close(self, timeout_s: float = 2.0) -> None:
         """Publish what is queued (up to ``timeout_s``), then undeclare and close."""
@@ -280,18 +281,18 @@ class WorkerTransport:
     def _drain(self) -> None:
         while self._event_q or self._status_q or self._full:
             if self._event_q:
-                ev = replace(self._event_q.popleft(), seq=self._n["ev_sent"])
+                ev = replace(self._event_q.popleft(), boot=self.boot, seq=self._n["ev_sent"])
                 if self._put(c.Topic.EVENTS, c.encode_event, ev):
                     self._n["ev_sent"] += 1
             elif self._status_q:
-                st = replace(self._status_q.popleft(), seq=self._n["st_sent"],
+                st = replace(self._status_q.popleft(), boot=self.boot, seq=self._n["st_sent"],
                              wall_time_s=time.time(), telemetry_dropped=self._n["tel_dropped"],
                              events_lost=self._n["ev_lost"])
                 if self._put(c.Topic.STATUS, c.encode_status, st):
                     self._n["st_sent"] += 1
             else:
                 seq, run_id, t0_s, n, buf = self._full.popleft()
-                batch = c.TelemetryBatch(self._stream_id, seq, run_id, t0_s, self._dt_s,
+                batch = c.TelemetryBatch(self.boot, seq, run_id, t0_s, self._dt_s,
                                          self._decimation, self._schema.hash,
                                          buf[:n].astype(self._dtype))
                 self._free.append(buf)  # after the copy above: the loop may refill it now

@@ -3,7 +3,9 @@
 Run: python -m tests.backend.worker_double --bench b1 --connect tcp/127.0.0.1:P --listen
 tcp/127.0.0.1:Q --data-dir DIR [--max-s 60]. It exits by itself after --max-s.
 
-What it does (enough for the backend, not a model): liveliness token; schema queryable with
+What it does (enough for the backend, not a model): liveliness token of its boot (statuses,
+events and telemetry carry the boot id and their own seq, as the real transport stamps them);
+schema queryable with
 channels and parameters; rpc queryables with a small run-state table (refusals say why);
 while running it advances model time at 1 kHz x --speed and publishes telemetry batches
 (50 Hz), status (2 Hz + on change) and events; at the end of the cycle (--cycle-s of model
@@ -83,7 +85,8 @@ class WorkerDouble:
         self.rows: list[np.ndarray] = []
         self.lock = threading.RLock()
         self.stop_evt = threading.Event()
-        self.seq = 0
+        self.boot = c.new_boot_id()
+        self.seqs = {"status": 0, "event": 0, "telemetry": 0}
         cfg = build_config(ZenohSettings(connect=tuple(connect), listen=tuple(listen)))
         self.session = zenoh.open(cfg)
         self.pub_status = self.session.declare_publisher(c.status_key(bench))
@@ -97,9 +100,14 @@ class WorkerDouble:
         self.q_runs = self.session.declare_queryable(
             c.runs_wildcard(bench), lambda q: q.reply(q.key_expr, results.answer(
                 str(q.key_expr), q.payload.to_bytes() if q.payload is not None else None)))
-        self.token = self.session.liveliness().declare_token(c.alive_key(bench))
+        self.token = self.session.liveliness().declare_token(c.alive_key(bench, self.boot))
 
     # zenoh handlers ---------------------------------------------------------------------
+    def _next(self, what: str) -> int:
+        seq = self.seqs[what]
+        self.seqs[what] = seq + 1
+        return seq
+
     def _on_schema(self, query: Any) -> None:
         query.reply(query.key_expr, c.encode_schema(self.schema))
 
@@ -177,8 +185,10 @@ class WorkerDouble:
     # publishing -------------------------------------------------------------------------
     def _event(self, kind: c.EventKind, sev: c.Severity, text: str,
                data: dict[str, Any] | None = None) -> None:
-        self.pub_evt.put(c.encode_event(c.Event(self.t_s, time.time(), kind, sev, text,
-                                                data or {}, self.run_id)))
+        with self.lock:
+            self.pub_evt.put(c.encode_event(c.Event(self.t_s, time.time(), kind, sev, text,
+                                                    data or {}, self.run_id, boot=self.boot,
+                                                    seq=self._next("event"))))
 
     def _transition(self, target: c.RunState, why: str) -> None:
         old, self.state = self.state, target
@@ -189,14 +199,14 @@ class WorkerDouble:
     def _status(self) -> None:
         with self.lock:
             progress = min(1.0, self.t_s / self.cycle_s) if self.run_id else 0.0
-            self.seq += 1
             why = {m: self._refusal(m) for m in c.RpcMethod}
             st = c.Status(state=self.state, run_id=self.run_id, cycle=self.cycle, t_s=self.t_s,
-                          progress=progress, hev_mode="hybrid", gear=3, seq=self.seq,
+                          progress=progress, hev_mode="hybrid", gear=3,
+                          boot=self.boot, seq=self._next("status"),
                           wall_time_s=time.time(), pace=self.pace, speed_factor=self.factor,
                           allowed=tuple(m for m, w in why.items() if not w),
                           refused={m: w for m, w in why.items() if w})
-        self.pub_status.put(c.encode_status(st))
+            self.pub_status.put(c.encode_status(st))  # in seq order
 
     def _finalise(self) -> None:
         if self.run_id is None:
@@ -239,7 +249,8 @@ class WorkerDouble:
                     self.t_s = float(t[-1])
                     self.rows.append(block)
                     self.pub_tel.put(c.encode_telemetry(c.TelemetryBatch(
-                        "double", self.seq, self.run_id, t0, 1e-3, 1, self.schema.hash,
+                        self.boot, self._next("telemetry"), self.run_id, t0, 1e-3, 1,
+                        self.schema.hash,
                         block)))
                     if self.t_s >= self.cycle_s:
                         # Files first, then the state: whoever sees "finished" finds them.

@@ -213,13 +213,17 @@ def login(page: Any, stack: Stack, user: str) -> None:
 
 
 def publish_alarm(stack: Stack, name: str, text: str) -> None:
-    """Put one alarm event on the bench's events key, as a worker does (real zenoh, loopback):
-    the worker double raises no alarms by itself."""
+    """Put one alarm event on the bench's events key (real zenoh, loopback), stamped with the
+    worker's boot id as its transport would (the backend takes events only from the alive
+    boot) and a seq of its own far above the worker's: the workers raise no alarm on demand."""
+    import secrets
+
     import zenoh
 
     from realtime_worker import contract as c
     from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 
+    boot = stack.api("otto").get(f"/api/benches/{stack.bench}").json()["status"]["boot"]
     cfg = build_config(ZenohSettings(connect=(f"tcp/127.0.0.1:{stack.zenoh_port}",),
                                      listen=(f"tcp/127.0.0.1:{free_port()}",)))
     session = zenoh.open(cfg)
@@ -229,6 +233,7 @@ def publish_alarm(stack: Stack, name: str, text: str) -> None:
         wait_for(lambda: bool(getattr(pub.matching_status, "matching", pub.matching_status)),
                  10.0, "backend subscribed to events")
         pub.put(c.encode_event(c.Event(0.0, time.time(), c.EventKind.ALARM,
-                                       c.Severity.WARNING, text, {"name": name})))
+                                       c.Severity.WARNING, text, {"name": name}, boot=boot,
+                                       seq=(1 << 40) + secrets.randbelow(1 << 20))))
     finally:
         session.close()

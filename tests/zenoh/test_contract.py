@@ -52,7 +52,9 @@ def test_the_ecu_parameter_specs_are_the_workers_and_the_virtual_ecus() -> None:
 
 
 def test_keys() -> None:
-    assert c.alive_key("b1") == "hevbench/b1/alive"
+    assert c.alive_key("b1", "0123456789abcdef") == "hevbench/b1/alive/0123456789abcdef"
+    assert c.alive_from_key("hevbench/b1/alive/0123456789abcdef") == ("b1", "0123456789abcdef")
+    assert c.wildcard(c.Topic.ALIVE) == "hevbench/*/alive/*"
     assert c.status_key("b1") == "hevbench/b1/status"
     assert c.telemetry_key("dyno-2") == "hevbench/dyno-2/telemetry"
     assert c.events_key("b_1") == "hevbench/b_1/events"
@@ -77,6 +79,11 @@ def test_bad_keys_and_methods() -> None:
         c.bench_from_key("hevbench/b1/events", c.Topic.STATUS)
     with pytest.raises(c.ContractError, match="bench name"):
         c.bench_from_key("hevbench/B!/status", c.Topic.STATUS)
+    with pytest.raises(c.ContractError, match="is not hevbench/<bench>/alive/<boot>"):
+        c.alive_from_key("hevbench/b1/alive")
+    with pytest.raises(c.ContractError, match="boot id 'XYZ' must match"):
+        c.alive_from_key("hevbench/b1/alive/XYZ")
+    assert len(c.new_boot_id()) == 16 and c.new_boot_id() != c.new_boot_id()
 
 
 # ---------------------------------------------------------------- round trips
@@ -86,11 +93,12 @@ STATUS = c.Status(
     hev_mode="hybrid_charge", gear=4, alarms=("coolant_temp_warn", "soc_low"),
     loop=c.LoopStats(overruns=2, late_100us=17, late_1ms=1, jitter_p99_us=42.5,
                      step_p99_us=310.0),
-    seq=99, wall_time_s=1.8e9, telemetry_dropped=3, events_lost=0,
+    boot="0123456789abcdef", seq=99, wall_time_s=1.8e9, telemetry_dropped=3, events_lost=0,
     pace=c.Pace.ACCELERATED, speed_factor=4.0,
 )
 EVENT = c.Event(12.5, 1.8e9, c.EventKind.PARAM, c.Severity.WARNING, "soc_target 0.6 -> 0.5",
-                {"name": "soc_target", "old": 0.6, "new": 0.5, "caller": "alice"}, "r-1", 7)
+                {"name": "soc_target", "old": 0.6, "new": 0.5, "caller": "alice"}, "r-1", 7,
+                "0123456789abcdef")
 
 
 def test_status_round_trip() -> None:
@@ -244,6 +252,7 @@ def _status_dict() -> dict:  # type: ignore[type-arg]
     (lambda d: d.update(v=2), r"status: unsupported version 2"),
     (lambda d: d.pop("v"), r"status: missing field 'v'"),
     (lambda d: d.pop("gear"), r"status: missing field 'gear'"),
+    (lambda d: d.pop("boot"), r"status: missing field 'boot'"),
     (lambda d: d.update(gear="4"), r"status.gear: expected int"),
     (lambda d: d.update(gear=True), r"status.gear: expected int"),
     (lambda d: d.update(state="flying"), r"status.state: 'flying' is not one of idle"),

@@ -267,8 +267,10 @@ def test_decode_errors_are_counted_not_fatal(link: ZenohLink, backend_port: int)
         wait_until(lambda: len(s.info.peers_zid()) > 0, 5, "connected")
         s.put(c.status_key("rogue"), b"\xc1")
         s.put(c.status_key("rogue"), msgpack.packb({"v": 99}))
+        # well-formed, but no liveliness token names the bench: not passed on, counted
         s.put(c.status_key("rogue"), c.encode_status(c.Status(c.RunState.IDLE)))
-        wait_until(lambda: len(statuses) == 1, 5, "good status after bad ones")
+        wait_until(lambda: link.stats.untrusted == 1, 5, "tokenless status counted")
         assert link.stats.decode_errors == 2
+        assert statuses == [] and "rogue" not in link.benches()
     finally:
         s.close()

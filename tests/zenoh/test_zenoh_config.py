@@ -14,6 +14,8 @@ from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 
 from .conftest import backend_settings, free_port, wait_until, worker_settings
 
+BOOT = "0123456789abcdef"
+
 
 def test_defaults() -> None:
     w = ZenohSettings.worker_default()
@@ -82,7 +84,7 @@ def test_worker_runs_alone_then_joins_a_late_backend() -> None:
     port, and a backend started later on the connect port is joined by the connect retry."""
     backend_port, worker_port = free_port(), free_port()
     worker = zenoh.open(build_config(worker_settings(backend_port, worker_port)))
-    token = worker.liveliness().declare_token(c.alive_key("alone"))
+    token = worker.liveliness().declare_token(c.alive_key("alone", BOOT))
     seen_by_tool: list[str] = []
     seen_by_backend: list[str] = []
     tool = zenoh.open(build_config(ZenohSettings(
@@ -92,12 +94,12 @@ def test_worker_runs_alone_then_joins_a_late_backend() -> None:
         sub1 = tool.liveliness().declare_subscriber(
             c.wildcard(c.Topic.ALIVE), lambda s: seen_by_tool.append(str(s.key_expr)),
             history=True)
-        wait_until(lambda: seen_by_tool == ["hevbench/alone/alive"], 5, "tool sees worker")
+        wait_until(lambda: seen_by_tool == [f"hevbench/alone/alive/{BOOT}"], 5, "tool sees worker")
         backend = zenoh.open(build_config(backend_settings(backend_port)))
         sub2 = backend.liveliness().declare_subscriber(
             c.wildcard(c.Topic.ALIVE), lambda s: seen_by_backend.append(str(s.key_expr)),
             history=True)
-        wait_until(lambda: "hevbench/alone/alive" in seen_by_backend, 5, "backend joined")
+        wait_until(lambda: f"hevbench/alone/alive/{BOOT}" in seen_by_backend, 5, "backend joined")
         sub1.undeclare()
         sub2.undeclare()
     finally:
