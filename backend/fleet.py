@@ -60,6 +60,8 @@ class BenchView:
     status: dict[str, Any] = field(default_factory=dict)
     lock: BenchLock | None = None
     run_boot: tuple[str, str] | None = None  # (run id, boot) last recorded with the run
+    # no status taken since the bench was (re)found: the next is compared with history
+    resync: bool = True
 
     @property
     def lock_owner(self) -> str | None:
@@ -200,8 +202,7 @@ class Fleet:
         return lock.owner if lock is not None else None
 
     # callbacks (zenoh threads) -----------------------------------------------------------
-    def _touch(self, bench: str) -> tuple[BenchView, bool]:
-        """The bench's view, seen now; and whether it was alive before."""
+    def _touch(self, bench: str) -> BenchView:
         with self._lock:
             view = self._views.setdefault(bench, BenchView(bench))
             was_alive = view.alive
@@ -209,7 +210,7 @@ class Fleet:
             view.last_seen = time.monotonic()
         if not was_alive:
             self.hub.set_alive(bench, True)
-        return view, was_alive
+        return view
 
     def _on_liveliness(self, bench: str, alive: bool) -> None:
         if alive:
@@ -225,10 +226,10 @@ class Fleet:
         if not bench:
             return
         status: dict[str, Any] = plain(raw)
-        view, was_alive = self._touch(bench)
+        view = self._touch(bench)
         self._record_boot(view, status)
         with self._lock:
-            previous = view.status
+            previous, fresh, view.resync = view.status, view.resync, False
             view.status = status
             state = str(status.get("state", ""))
             run_state = _STATE_TO_RUN.get(state)
@@ -239,7 +240,7 @@ class Fleet:
                 # first status after a restart is no transition: _sync_run decides then.
                 self.locks.clear(bench)
         self.hub.set_status(bench, status)
-        self._sync_run(bench, previous, status, fresh=not was_alive)
+        self._sync_run(bench, previous, status, fresh)
         for sink in self._status_sinks:
             sink(bench, status)
 
@@ -474,6 +475,10 @@ class Fleet:
                                            "run_id": run.id, "t_s": None})
         except Exception:
             log.exception("could not abort runs of %s", bench)
+        with self._lock:
+            # The next status is compared with history, also if one came in while the runs
+            # were given up here (it did not see them lost).
+            view.resync = True
 
     def _final_state(self, run_id: str) -> tuple[RunStatus, str | None] | None:
         """The terminal state in the copy of the worker's run.json, if it holds one."""

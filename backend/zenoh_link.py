@@ -272,6 +272,8 @@ class ZenohLink:
                 boots.append(boot)
             alive = bool(boots)
             self._touch(bench, alive=alive, boot=boots[-1] if boots else None)
+        log.info("bench %s: token of boot %s %s", bench, boot,
+                 "declared" if sample.kind == zenoh.SampleKind.PUT else "gone")
         self._dispatch("liveliness", bench, alive)
 
     def _trusted(self, bench: str, topic: c.Topic, boot: str, seq: int) -> bool:
