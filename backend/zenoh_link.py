@@ -14,11 +14,13 @@ the calling thread for at most ``timeout_s`` (run them in a thread pool from asy
 
 Trust: a worker's liveliness token is ``hevbench/{bench}/alive/{boot}``; the newest token of a
 bench names its alive boot (a restarted worker's new token replaces the old one, whose lease
-may outlive it). A status, event or telemetry batch is passed on only if it carries that boot
-(``Status.boot``, ``Event.boot``, ``TelemetryBatch.stream_id``) and a fresh ``seq``: for status
-and telemetry, above the last one taken from that boot (order matters: an older status would
-undo a newer one); for events, one not taken before (the last ``EVENT_SEQ_WINDOW`` seqs are
-remembered, anything older is stale). Anything else (no token, another boot, a replayed or
+may outlive it); for ``GONE_GRACE_S`` after a bench's last token went, its boot still counts
+(a worker's last status and events may arrive after its token's end, on another path). A
+status, event or telemetry batch is passed on only if it carries that boot (``Status.boot``,
+``Event.boot``, ``TelemetryBatch.stream_id``) and a fresh ``seq``: for status and telemetry,
+above the last one taken from that boot (order matters: an older status would undo a newer
+one); for events, one not taken before (the last ``EVENT_SEQ_WINDOW`` seqs are remembered,
+anything older is stale). Anything else (no token, another boot, a replayed or
 stale message) is dropped, logged (first few) and counted in ``stats`` (``untrusted``,
 ``replayed``). A bench named only by such messages never appears in ``benches()``. With the
 zenoh access control (docs/deployment.md) only the worker's identity may publish these keys;
@@ -49,6 +51,7 @@ log = logging.getLogger(__name__)
 
 T = TypeVar("T")
 EVENT_SEQ_WINDOW = 4096  # event seqs remembered per bench to refuse replays
+GONE_GRACE_S = 2.0  # a boot whose token went still counts this long (messages in flight)
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,6 +89,7 @@ class ZenohLink:
         self._benches: dict[str, BenchInfo] = {}
         self._streams: dict[str, tuple[str, int]] = {}  # bench -> (stream_id, next seq)
         self._boots: dict[str, list[str]] = {}  # bench -> boots with a token, newest last
+        self._gone: dict[str, tuple[str, float]] = {}  # bench -> (last boot, when it went)
         self._last_seq: dict[tuple[str, c.Topic], tuple[str, int]] = {}  # -> (boot, seq)
         self._event_seqs: dict[str, tuple[str, deque[int], set[int]]] = {}  # bench -> boot's
         self._cbs: dict[str, list[Callable[..., None]]] = {
@@ -270,6 +274,8 @@ class ZenohLink:
                 boots.remove(boot)
             if sample.kind == zenoh.SampleKind.PUT:
                 boots.append(boot)
+            elif not boots:
+                self._gone[bench] = (boot, time.monotonic())
             alive = bool(boots)
             self._touch(bench, alive=alive, boot=boots[-1] if boots else None)
         log.info("bench %s: token of boot %s %s", bench, boot,
@@ -280,7 +286,13 @@ class ZenohLink:
         """Whether a message of ``topic`` from ``boot`` with ``seq`` is the alive boot's next
         (see Trust above); called under the lock, records ``seq`` when it is."""
         boots = self._boots.get(bench)
-        if not boots or boots[-1] != boot:
+        gone = self._gone.get(bench)
+        if boots:
+            ok = boots[-1] == boot
+        else:
+            ok = gone is not None and gone[0] == boot and \
+                time.monotonic() - gone[1] < GONE_GRACE_S
+        if not ok:
             self._untrusted += 1
             if self._untrusted <= 5:
                 log.warning("dropping %s on %s from boot %r: the alive boot is %s",

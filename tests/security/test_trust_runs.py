@@ -26,6 +26,11 @@ def _delete(b: Backend, run_id: str, headers: dict[str, str]) -> Any:
                            headers=headers)
 
 
+def _copied(b: Backend, run_id: str) -> bool:
+    files = run_of(b, run_id)["files"]  # empty while the run is active
+    return bool(files.get("recording.mf4", {}).get("state") == "complete")
+
+
 def _stall_until_lost(b: Backend, run_id: str) -> None:
     """SIGSTOP the worker until the backend gives the run up (longer than bench_stale_s and
     than the zenoh lease, so the liveliness token goes too)."""
@@ -72,7 +77,7 @@ def test_no_delete_while_the_worker_may_still_record(tmp_path: Path) -> None:
         refused = [a for a in audit if a["name"] == "run.delete" and a["run_id"] == run_id]
         assert len(refused) == 3 and not any(a["accepted"] for a in refused)
         assert {a["username"] for a in refused} == {"otto", "admin"}
-        wait_for(lambda: run_of(b, run_id)["files"]["recording.mf4"]["state"] == "complete",
+        wait_for(lambda: _copied(b, run_id),
                  60.0, "the recording copied")
         wait_for(lambda: b.client.app.state.services.copies.current is None, 10.0, "idle")
         assert _delete(b, run_id, b.operator).status_code == 200
@@ -91,12 +96,12 @@ def test_delete_by_owner_or_admin_only_not_while_copying_audited(tmp_path: Path)
         assert r.status_code == 403 and "only they or an admin" in r.text
         r = _delete(b, otto_run, b.operator)
         assert r.status_code == 409 and "being copied" in r.text, r.text
-        wait_for(lambda: run_of(b, otto_run)["files"]["recording.mf4"]["state"] == "complete",
+        wait_for(lambda: _copied(b, otto_run),
                  60.0, "copy complete")
         wait_for(lambda: copies.current is None, 10.0, "copies idle")
         assert _delete(b, otto_run, b.operator).status_code == 200
         olga_run = start_run(b, b.operator2, spec)
-        wait_for(lambda: run_of(b, olga_run)["files"]["recording.mf4"]["state"] == "complete",
+        wait_for(lambda: _copied(b, olga_run),
                  60.0, "copy of olga's run complete")
         wait_for(lambda: copies.current is None, 10.0, "copies idle")
         assert _delete(b, olga_run, b.admin).status_code == 200
