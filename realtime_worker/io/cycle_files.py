@@ -84,11 +84,7 @@ def load_cycle_csv(path_or_text: str | Path, name: str | None = None) -> Cycle:
         errors.append((line, msg))
         return len(errors) >= MAX_ERRORS
 
-    rows = [
-        (n, r)
-        for n, r in enumerate(csv.reader(io.StringIO(text)), start=1)
-        if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")
-    ]
+    rows = _csv_rows(text, source)
     if not rows:
         raise CycleFileError(source, [(1, "file is empty (expected header time_s,speed_kmh)")])
 
@@ -182,6 +178,17 @@ def load_cycle_csv(path_or_text: str | Path, name: str | None = None) -> Cycle:
         return Cycle(name or default_name, times, speeds_mps, grades if i_g is not None else None)
     except CycleError as exc:  # cannot happen after the checks above; keep the file named
         raise CycleFileError(source, [(0, str(exc))]) from exc
+
+
+def _csv_rows(text: str, source: str) -> list[tuple[int, list[str]]]:
+    """(line number, cells) of every row that is neither blank nor a comment; text that is
+    not CSV (a NUL byte, a stray carriage return: a binary file) is refused at its line."""
+    reader = csv.reader(io.StringIO(text))
+    try:
+        return [(n, r) for n, r in enumerate(reader, start=1)
+                if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
+    except csv.Error as exc:
+        raise CycleFileError(source, [(reader.line_num, f"not CSV text ({exc})")]) from None
 
 
 def _check_header(cols: list[str]) -> str | None:

@@ -17,6 +17,7 @@ Parameter edits: ``param_edits.ParamEdits`` (the handlers hand them over).
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -40,6 +41,7 @@ if TYPE_CHECKING:
     from realtime_worker.runtime.supervisor import Supervisor
     from realtime_worker.runtime.transport import WorkerTransport
 
+log = logging.getLogger(__name__)
 S = RunState
 _NAN = float("nan")
 TERMINAL_STATES = frozenset({S.FINISHED, S.ABORTED, S.FAULT})
@@ -144,7 +146,22 @@ class WorkerCommands:
             self._on_sup_event((t_s, "refused", why))
             pc.complete(c.reply_error(c.ErrorCode.REFUSED, why))
             return
-        self.commands[m].handler(pc, t_s)
+        try:
+            self.commands[m].handler(pc, t_s)
+        except Exception as exc:  # noqa: BLE001 - no request may end the control thread
+            self._handler_failed(pc, t_s, exc)
+
+    def _handler_failed(self, pc: PendingCommand, t_s: float, exc: Exception) -> None:
+        """A handler bug: the request is answered ``internal`` with what failed, an active
+        run is faulted (its safe stop runs: what the handler left half done is unknown)."""
+        m = pc.request.method
+        why = f"{m.value} failed: {type(exc).__name__}: {exc}"
+        log.exception("rpc %s failed", m.value)
+        pc.complete(c.reply_error(c.ErrorCode.INTERNAL, why))
+        if self.run is not None and self.sup.state not in TERMINAL_STATES:
+            self.sup.command(Command.FAULT, t_s, why)
+        else:
+            self._info(why, c.Severity.WARNING)
 
     # ------------------------------------------------------------------ handlers
     def _cmd_get_params(self, pc: PendingCommand, t_s: float) -> None:
@@ -196,6 +213,10 @@ class WorkerCommands:
             return c.reply_error(c.ErrorCode.BAD_REQUEST, f"cannot start: {exc}")
         except ValueError as exc:  # bad vehicle, run id: nothing changed
             return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: {exc}")
+        except Exception as exc:  # noqa: BLE001 - e.g. an FMU whose binary will not load
+            log.warning("start refused", exc_info=True)
+            return c.reply_error(c.ErrorCode.REFUSED,
+                                 f"cannot start: {type(exc).__name__}: {exc}")
         self._faults.append(c.FaultKind.CLEAR)
         self._apply_faults()
         self.bench.activate()

@@ -314,7 +314,7 @@ class WorkerTransport:
     def _on_schema(self, query: zenoh.Query) -> None:
         with self._schema_lock:
             payload = self._schema_bytes
-        query.reply(c.schema_key(self.bench), payload)
+        _reply(query, c.schema_key(self.bench), payload)
 
     def _on_rpc(self, method: c.RpcMethod, query: zenoh.Query) -> None:
         key = c.rpc_key(self.bench, method)
@@ -324,7 +324,7 @@ class WorkerTransport:
                                 f"rpc needs the exact key {key}, not {query.key_expr}")
         else:
             rep = self._handle(method, query)
-        query.reply(key, c.encode_reply(rep))
+        _reply(query, key, c.encode_reply(rep))
 
     def _handle(self, method: c.RpcMethod, query: zenoh.Query) -> c.RpcReply:
         data = query.payload.to_bytes() if query.payload is not None else b""
@@ -332,6 +332,10 @@ class WorkerTransport:
             req = c.decode_request(method, data)
         except c.ContractError as exc:
             return c.reply_error(c.ErrorCode.BAD_REQUEST, str(exc))
+        except Exception as exc:  # a decoder bug: the request is refused, not the worker
+            log.exception("rpc request on %s not decodable", method.value)
+            return c.reply_error(c.ErrorCode.BAD_REQUEST,
+                                 f"request not decodable: {type(exc).__name__}: {exc}")
         try:
             rep = self._handler(req)
         except Exception as exc:  # a handler bug: logged with traceback, reported, not hidden
@@ -353,13 +357,12 @@ class WorkerTransport:
         if name in _METHOD_NAMES:
             return  # its own queryable answers
         if name == c.FAULT_METHOD and self._fault_handler is not None:
-            query.reply(str(query.key_expr), c.encode_reply(self._fault_reply(query)))
+            _reply(query, str(query.key_expr), c.encode_reply(self._fault_reply(query)))
             return
-        query.reply(str(query.key_expr),
-                    c.encode_reply(c.reply_error(c.ErrorCode.UNKNOWN_METHOD, str(
-                        c.ContractError(f"unknown rpc method {name!r}; known: "
-                                        f"{', '.join(m.value for m in c.RpcMethod)}")))))
-
+        _reply(query, str(query.key_expr),
+               c.encode_reply(c.reply_error(c.ErrorCode.UNKNOWN_METHOD, str(
+                   c.ContractError(f"unknown rpc method {name!r:.80}; known: "
+                                   f"{', '.join(m.value for m in c.RpcMethod)}")))))
 
     def _on_results(self, query: zenoh.Query) -> None:
         """Zenoh thread: hand the query to the results thread, or say it is busy."""
@@ -383,6 +386,8 @@ class WorkerTransport:
                 query.reply(key, handler(key, payload))
             except zenoh.ZError as exc:  # the asker went away; the next query is served
                 log.warning("cannot answer %s: %s", key, exc)
+            except Exception:  # noqa: BLE001 - the results thread serves the next query
+                log.exception("results query %s failed", key)
             finally:
                 query.drop()
 
@@ -398,6 +403,14 @@ class WorkerTransport:
         except Exception as exc:
             log.exception("fault handler failed")
             return c.reply_error(c.ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}")
+
+
+def _reply(query: zenoh.Query, key: str, payload: bytes) -> None:
+    """Answer a query on a zenoh thread; an asker that went away is logged, not raised."""
+    try:
+        query.reply(key, payload)
+    except zenoh.ZError as exc:
+        log.warning("cannot answer %s: %s", key, exc)
 
 
 class PendingCommand:

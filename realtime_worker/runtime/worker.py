@@ -192,10 +192,16 @@ class Worker(WorkerCommands):
             self._idle_loop = loop
             base = self._t_bench + self.cfg.loop.idle_dt_s
             self._idle_base = base
-            loop.run()
-            run, self._pending_run = self._pending_run, None
-            if run is not None:
-                self._execute(run)
+            try:
+                loop.run()
+                run, self._pending_run = self._pending_run, None
+                if run is not None:
+                    self._execute(run)
+            except Exception as exc:  # noqa: BLE001 - the control thread outlives any bug
+                log.exception("control loop failed")
+                self._info(f"control loop failed, restarted: {type(exc).__name__}: {exc}",
+                           c.Severity.WARNING)
+                time.sleep(self.cfg.loop.idle_dt_s)
 
     def _idle_step(self, k: int, t_s: float, period_s: float) -> None:
         tb = self._idle_base + t_s
