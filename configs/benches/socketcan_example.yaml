@@ -28,6 +28,12 @@ loop:
     cpu_affinity: [1]         # isolate this core (isolcpus / cset) on a bench PC
     sched_fifo: true
     fifo_priority: 80
+  lateness:                   # real-time runs: a trip is a safe stop with the reason
+    max_late_ms: 10.0         # one cycle starting later than this
+    late_ms: 1.0              # ... or more than max_share of the last window_s of cycles
+    max_share: 0.01           #     later than late_ms
+    window_s: 1.0
+    skip_missed: true         # after a late cycle the missed ones are skipped, never run back to back
 
 safety:
   dyno_ramp_rad_s2: 400.0
@@ -48,4 +54,8 @@ zenoh:
   listen: [tcp/127.0.0.1:7448]
 
 data_dir: data
+storage:                      # free space for data_dir (a recording takes ~2 MB/s until finalised)
+  min_free_start_mb: 4096     # a start is refused below this
+  low_free_mb: 2048           # during a run: warning alarm below this
+  min_free_run_mb: 512        # during a run: safe stop below this
 allow_fault_injection: false

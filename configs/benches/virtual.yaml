@@ -35,6 +35,12 @@ loop:
     gc_disable: true
     switch_interval_s: 0.005
   helpers_fifo: true          # recorder, publisher, status threads one FIFO level below the loop
+  # Real-time runs of the virtual bench drive no engine and no dyno, and it is what CI and the
+  # demos run on shared machines: late cycles are skipped (never run back to back, said in an
+  # event) but do not stop the run. A hardware bench keeps the defaults: one cycle 10 ms late,
+  # or more than 1 % of the last second's cycles 1 ms late, is a safe stop
+  # (configs/benches/socketcan_example.yaml).
+  lateness: {max_late_ms: 0, max_share: 0, skip_missed: true}
 
 safety:
   dyno_ramp_rad_s2: 600.0     # safe-stop ramp: 6000 rpm to 0 in about 1 s
@@ -67,4 +73,8 @@ zenoh:
   listen: [tcp/127.0.0.1:7448]    # own explicit endpoint (one port per bench)
 
 data_dir: data
+storage:                      # free space for data_dir (a recording takes ~2 MB/s until finalised)
+  min_free_start_mb: 2048     # a start is refused below this
+  low_free_mb: 1024           # during a run: warning alarm below this
+  min_free_run_mb: 256        # during a run: safe stop below this
 allow_fault_injection: false

@@ -15,6 +15,9 @@ KMH_PER_MPS = 3.6  # 1 m/s = 3600 m / 1000 s
 MPS_PER_KMH = 1.0 / 3.6
 ZERO_C_K = 273.15  # 0 degC in kelvin
 W_PER_KW = 1000.0
+NS_PER_MS = 1_000_000
+NS_PER_S = 1_000_000_000
+BYTES_PER_MIB = 1 << 20  # 1 MiB, the unit of the bench YAML's free-space figures
 
 
 def rpm_to_rad_s(rpm: float) -> float:

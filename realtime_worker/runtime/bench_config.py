@@ -7,7 +7,8 @@ the validated model into plain objects once, before any loop runs.
 A bench file holds: the bench name (zenoh key chunk), the CAN link (``BenchLinkConfig``), the
 virtual bench settings (used only with ``interface: virtual``: the simulated far end then runs
 inside the worker), the default ICE source, loop and real-time settings, the safe-stop ramp,
-limits, recorder and telemetry sizes, zenoh endpoints and the data folder.
+limits, recorder and telemetry sizes, zenoh endpoints, the data folder and its free-space
+limits (``storage``).
 """
 
 from __future__ import annotations
@@ -20,11 +21,12 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from realtime_worker import contract as c
 from realtime_worker.bench.config import BenchLinkConfig, CanInterfaceKind
+from realtime_worker.contract.units import NS_PER_MS, NS_PER_S
 from realtime_worker.io import yaml_unique
 from realtime_worker.io.vehicle_files import PROJECT_ROOT
 from realtime_worker.io.zenoh_config import ZenohEndpoints
 from realtime_worker.runtime.limits import LimitConfig
-from realtime_worker.runtime.loop import RealtimeConfig
+from realtime_worker.runtime.loop import LatenessPolicy, RealtimeConfig
 
 
 class BenchConfigError(ValueError):
@@ -57,6 +59,28 @@ class RealtimeSettings(_Strict):
         return RealtimeConfig(**self.model_dump())
 
 
+class LatenessSettings(_Strict):
+    """Late cycles of a real-time run (``loop.LatenessPolicy``). A trip is a safe stop (the
+    run aborts) with the reason as a critical alarm. A cycle that starts a whole period late
+    or more runs at once and the cycles it missed are skipped, never run back to back (a
+    warning event says how much wall time had no step)."""
+
+    max_late_ms: float = Field(default=10.0, ge=0.0, le=60_000.0, description=(
+        "one cycle starting later than this trips (0: never)"))
+    late_ms: float = Field(default=1.0, gt=0.0, le=1000.0, description=(
+        "a cycle later than this counts as late for max_share"))
+    max_share: float = Field(default=0.01, ge=0.0, le=1.0, description=(
+        "more than this share of the cycles of the last window_s late trips (0: never)"))
+    window_s: float = Field(default=1.0, gt=0.0, le=60.0)
+    skip_missed: bool = True
+
+    def to_policy(self) -> LatenessPolicy:
+        return LatenessPolicy(max_late_ns=round(self.max_late_ms * NS_PER_MS),
+                              late_ns=round(self.late_ms * NS_PER_MS), max_share=self.max_share,
+                              window_ns=round(self.window_s * NS_PER_S),
+                              skip_missed=self.skip_missed)
+
+
 class LoopSettings(_Strict):
     dt_s: float = Field(default=0.001, ge=1e-4, le=0.01)
     spin_us: int = Field(default=200, ge=0, le=5000)
@@ -69,6 +93,7 @@ class LoopSettings(_Strict):
     # benchmarks/live_view.py --realtime: 0 telemetry batches dropped with it, 315 / 4327
     # (no browser / browser) without it.
     helpers_fifo: bool = False
+    lateness: LatenessSettings = Field(default_factory=lambda: LatenessSettings())
 
 
 class SafetySettings(_Strict):
@@ -94,6 +119,17 @@ class TelemetrySettings(_Strict):
     pool_batches: int = Field(default=50, ge=2, le=1000)
 
 
+class StorageSettings(_Strict):
+    """Free space where the runs are recorded (``data_dir``); a recording takes ~2 MB per
+    second at 1 kHz until it is finalised. Below ``min_free_start_mb`` a start is refused;
+    during a run (checked twice a second) a warning alarm below ``low_free_mb`` and a safe
+    stop below ``min_free_run_mb``, while the recording can still be finalised."""
+
+    min_free_start_mb: float = Field(default=2048.0, ge=0.0)
+    low_free_mb: float = Field(default=1024.0, ge=0.0)
+    min_free_run_mb: float = Field(default=256.0, ge=0.0)
+
+
 class BenchConfig(_Strict):
     bench: str
     description: str = ""
@@ -106,6 +142,7 @@ class BenchConfig(_Strict):
     recorder: RecorderSettings = Field(default_factory=lambda: RecorderSettings())
     telemetry: TelemetrySettings = Field(default_factory=lambda: TelemetrySettings())
     zenoh: ZenohEndpoints = Field(default_factory=lambda: ZenohEndpoints())
+    storage: StorageSettings = Field(default_factory=lambda: StorageSettings())
     data_dir: Path = Path("data")
     # Test-only: serves the ``inject_fault`` rpc. Never true on a real bench.
     allow_fault_injection: bool = False

@@ -26,6 +26,7 @@ from realtime_worker import contract as c
 from realtime_worker.bench.virtual_bench import BenchFaults
 from realtime_worker.contract import RunState
 from realtime_worker.runtime.run_context import RunCtx
+from realtime_worker.runtime.run_health import Trip
 from realtime_worker.runtime.run_resources import build_run
 from realtime_worker.runtime.supervisor import TRANSITIONS, Command
 from realtime_worker.runtime.transport import PendingCommand
@@ -38,6 +39,7 @@ if TYPE_CHECKING:
     from realtime_worker.bench.virtual_bench import VirtualBench
     from realtime_worker.runtime.bench_config import BenchConfig
     from realtime_worker.runtime.param_edits import ParamEdits
+    from realtime_worker.runtime.run_health import RunHealth
     from realtime_worker.runtime.supervisor import Supervisor
     from realtime_worker.runtime.transport import WorkerTransport
 
@@ -91,6 +93,9 @@ class WorkerCommands:
         _shown: RunState
         _finalising: bool
         _pending_run: RunCtx | None
+        health: RunHealth
+        _trips: deque[Trip]
+        dt_s: float
 
         def _sync_state(self) -> None: ...
         def _run_id(self) -> str | None: ...
@@ -207,6 +212,9 @@ class WorkerCommands:
             return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: pace {args.spec.pace.value} "
                                  f"is refused on hardware bench {self.cfg.bench}; a real engine "
                                  "and dyno run in real time only")
+        low = self.health.start_problem()
+        if low:
+            return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: {low}")
         try:
             r = build_run(self.cfg, args, self.runs_dir, self.edits.store, self.edits.overrides)
         except BadStartRequest as exc:  # e.g. the uploaded cycle's CSV: nothing changed
@@ -236,6 +244,41 @@ class WorkerCommands:
         meta = r.info.meta  # the parameter set the run starts with, and the edited part of it
         return c.reply_ok({"state": self.sup.state.value, "run_id": r.run_id,
                            "params": meta["params"], "params_edited": meta["params_edited"]})
+
+    # ------------------------------------------------------------------ the run's own checks
+    def _check_run(self) -> None:
+        """Status thread: the run's health (``run_health``); a trip waits in ``_trips`` for
+        the loop's next step boundary, warnings go out at once."""
+        r = self.run
+        if r is None or self._finalising:
+            return
+        found = self.health.check(r, self.dt_s)
+        for text in found.alarms:
+            self._on_sup_event((r.sim.t_s, "alarm", text))
+        for text in found.warnings:
+            r.res.recorder.push_event(r.sim.t_s, "loop", text)
+            self._info(text, c.Severity.WARNING)
+        if found.trip is not None:
+            self._trips.append(found.trip)
+
+    def _on_late_trip(self, reason: str) -> None:
+        """The loop's lateness policy tripped (loop thread, before a step)."""
+        self._trips.append(Trip("lateness", Command.ABORT, f"real-time loop late: {reason}"))
+        self._apply_trips()
+
+    def _apply_trips(self) -> None:
+        """Control thread, during a run: each trip is a critical alarm and a safe stop."""
+        r = self.run
+        while self._trips:
+            trip = self._trips.popleft()
+            if r is None:
+                continue
+            t = r.sim.t_s
+            self._on_sup_event((t, "alarm", f"{trip.name} shutdown: {trip.reason}"))
+            if trip.command is Command.FAULT:
+                self.sup.command(Command.FAULT, t, trip.reason)
+            else:
+                self.sup.alarm_shutdown(t, trip.reason)
 
     # ------------------------------------------------------------------ faults (tests)
     def _on_fault_rpc(self, fault: c.FaultKind) -> c.RpcReply:

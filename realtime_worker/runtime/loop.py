@@ -8,9 +8,15 @@ model, the bench or the recorder.
 Timing rules:
 - Deadlines are absolute on a monotonic clock: cycle n is due at ``t0 + n * period``,
   computed from integers, so no error accumulates.
-- A late cycle is never skipped: the model advances by exactly ``dt_s`` every step and the
-  loop catches up by running late cycles back to back. Lateness is never silent: it goes into
-  a histogram, counters (>100 us, >1 ms) and the drift figure.
+- The model advances by exactly ``dt_s`` every step. Without a ``LatenessPolicy`` the loop
+  catches up after a late cycle by running the late cycles back to back. With one (the worker's
+  real-time runs), a cycle that starts a whole period or more late runs at once and the cycles
+  it missed are skipped: the schedule is re-anchored on it (``skipped_cycles``), so the bench
+  never gets a burst of old setpoints, and the model time stays behind the wall clock by the
+  skipped periods. The policy also trips (``on_trip(reason)``, once per :meth:`Loop.run`) on
+  one cycle later than ``max_late_ns`` or on more than ``max_share`` of a window's cycles
+  later than ``late_ns``. Lateness is never silent: it goes into a histogram, counters
+  (>100 us, >1 ms) and the drift figure.
 - Waiting sleeps until ``spin_ns`` before the deadline, then spins: ``time.sleep`` alone wakes
   50-100 us late on a stock kernel, the spin removes that.
 - The hot path only does integer arithmetic and writes into preallocated arrays; percentiles
@@ -131,12 +137,24 @@ class RealtimeConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class LatenessPolicy:
+    """What a paced loop does with late cycles (see the module docstring)."""
+
+    max_late_ns: int = 10_000_000  # one cycle starting later than this trips (0: never)
+    late_ns: int = 1_000_000  # a cycle later than this counts towards max_share
+    max_share: float = 0.01  # more than this share of a window's cycles late trips (0: never)
+    window_ns: int = 1_000_000_000
+    skip_missed: bool = True  # re-anchor after a cycle a whole period late (else catch up)
+
+
+@dataclass(frozen=True, slots=True)
 class LoopConfig:
     dt_s: float = 0.001
     mode: Pace = Pace.REALTIME  # the three paces run the same step
     speed_factor: float = 1.0  # only for ACCELERATED: k x real time
     spin_ns: int = 200_000
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+    lateness: LatenessPolicy | None = None  # None: late cycles are caught up, nothing trips
 
     def __post_init__(self) -> None:
         if not self.dt_s > 0:
@@ -166,6 +184,20 @@ class LoopStatsSnapshot:
     step_max_us: float
     drift_ms: float  # wall time (scaled by the speed factor) minus model time, last cycle
     model_time_s: float
+    skipped_cycles: int = 0  # periods skipped by re-anchoring (LatenessPolicy.skip_missed)
+
+    def lateness_p99_us(self) -> float:
+        """Upper edge of the histogram bin holding the 99th percentile of wake-up lateness."""
+        total = sum(self.lateness_hist)
+        if not total:
+            return 0.0
+        acc = 0
+        for i, n in enumerate(self.lateness_hist):
+            acc += n
+            if acc >= 0.99 * total:
+                return LATENESS_EDGES_NS[i] / 1e3 if i < len(LATENESS_EDGES_NS) \
+                    else self.max_late_us
+        return self.max_late_us
 
 
 class LoopStats:
@@ -173,7 +205,7 @@ class LoopStats:
 
     __slots__ = (
         "cycles", "overruns", "late_gt_100us", "late_gt_1ms", "hist", "max_late_ns",
-        "step_ring", "step_max_ns", "drift_ns", "model_time_ns",
+        "step_ring", "step_max_ns", "drift_ns", "model_time_ns", "skipped",
     )
 
     def __init__(self) -> None:
@@ -187,6 +219,7 @@ class LoopStats:
         self.step_max_ns = 0
         self.drift_ns = 0
         self.model_time_ns = 0
+        self.skipped = 0
 
     def snapshot(self) -> LoopStatsSnapshot:
         n = min(self.cycles, _RING_SIZE)
@@ -205,7 +238,57 @@ class LoopStats:
             step_max_us=self.step_max_ns / 1e3,
             drift_ms=self.drift_ns / 1e6,
             model_time_s=self.model_time_ns / 1e9,
+            skipped_cycles=self.skipped,
         )
+
+
+_NEVER_NS = 1 << 62  # no cycle is this late
+
+
+class _LateCycles:
+    """A loop run's ``LatenessPolicy`` at work; called only for cycles at least
+    ``slow_ns`` late, so an on-time cycle pays one integer comparison for it."""
+
+    __slots__ = ("policy", "period_ns", "stats", "on_trip", "tripped", "ring", "i", "slow_ns")
+
+    def __init__(self, policy: LatenessPolicy, period_ns: int, stats: LoopStats,
+                 on_trip: Callable[[str], object] | None) -> None:
+        self.policy, self.period_ns, self.stats, self.on_trip = policy, period_ns, stats, on_trip
+        self.tripped = False
+        # start times of the last (allowed + 1) cycles later than late_ns: a sliding window
+        allowed = int(policy.max_share * policy.window_ns / period_ns)
+        self.ring = [-policy.window_ns] * (allowed + 1) if policy.max_share > 0 else []
+        self.i = 0
+        limits = [policy.late_ns if self.ring else 0, policy.max_late_ns,
+                  period_ns if policy.skip_missed else 0]
+        self.slow_ns = min((x for x in limits if x > 0), default=_NEVER_NS)
+
+    def late(self, k: int, start_ns: int, late_ns: int) -> int:
+        """The trips for cycle ``k``; returns how far (ns) to move the schedule on."""
+        p, ring = self.policy, self.ring
+        if not self.tripped:
+            if p.max_late_ns and late_ns > p.max_late_ns:
+                self._trip(f"cycle {k} started {late_ns / 1e6:.1f} ms late "
+                           f"(limit {p.max_late_ns / 1e6:g} ms)")
+            elif ring and late_ns > p.late_ns:
+                n = len(ring)
+                ring[self.i % n] = start_ns
+                self.i += 1
+                span = start_ns - ring[self.i % n]
+                if self.i >= n and span < p.window_ns:
+                    self._trip(f"{n} cycles started more than {p.late_ns / 1e6:g} ms late "
+                               f"within {span / 1e6:.0f} ms (limit {p.max_share:.1%} of "
+                               f"{p.window_ns / 1e9:g} s)")
+        if p.skip_missed and late_ns >= self.period_ns:
+            missed = late_ns // self.period_ns
+            self.stats.skipped += missed
+            return missed * self.period_ns
+        return 0
+
+    def _trip(self, reason: str) -> None:
+        self.tripped = True
+        if self.on_trip is not None:
+            self.on_trip(reason)
 
 
 def _percentile(sorted_values: npt.NDArray[np.int64], q: float) -> float:
@@ -220,6 +303,7 @@ class Loop:
     ``ParamStore.apply_pending``; it is timed as part of the step cost.
     ``lateness_trace`` (optional, preallocated ``array('q')``) receives each cycle's lateness
     in ns while it has room; benchmarks use it for exact percentiles.
+    ``on_trip(reason)`` is called from the loop's thread when ``config.lateness`` trips.
     """
 
     def __init__(
@@ -229,7 +313,9 @@ class Loop:
         clock: Clock | None = None,
         between_steps: Callable[[int, float], object] | None = None,
         lateness_trace: array[int] | None = None,
+        on_trip: Callable[[str], object] | None = None,
     ) -> None:
+        self.on_trip = on_trip
         self.step = step
         self.config = config
         self.clock: Clock = clock if clock is not None else MonotonicClock()
@@ -265,6 +351,9 @@ class Loop:
         k0 = self.k
         end_k = k0 + max_steps if max_steps is not None else -1
         self._stop = False
+        pol = cfg.lateness if paced else None
+        lc = _LateCycles(pol, round(dt_ns / factor), st, self.on_trip) if pol else None
+        slow_ns = lc.slow_ns if lc is not None else _NEVER_NS
 
         t0 = now()
         prev_start = t0
@@ -301,6 +390,8 @@ class Loop:
                 if n < trace_len:
                     trace[n] = late  # type: ignore[index]
                 st.drift_ns = round(late * factor)  # in model time
+                if late >= slow_ns:
+                    t0 += lc.late(k, start, late)  # type: ignore[union-attr]
             else:
                 start = now()
             period_s = (start - prev_start) * 1e-9 if n else 0.0

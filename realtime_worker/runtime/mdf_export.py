@@ -27,6 +27,7 @@ import numpy as np
 from realtime_worker.runtime.recorder import (
     JOURNAL_NAME,
     MDF_NAME,
+    RUN_JSON_NAME,
     Journal,
     JournalError,
     fsync_dir,
@@ -250,9 +251,21 @@ def recover_all(runs_root: Path) -> dict[Path, FinaliseReport | str]:
 
 
 def find_unfinalised(runs_root: Path) -> list[Path]:
-    """Run directories with a journal but no recording: what the next start recovers."""
+    """Run directories with a journal that no finalising dealt with: no recording, or a
+    recording whose verification never ended (the worker died after writing the MDF4 while
+    its run.json still said running). A journal kept on purpose (run.json terminal, the
+    reason in ``recording.journal_kept``) is left alone."""
     root = Path(runs_root)
     if not root.is_dir():
         return []
-    return sorted(d for d in root.iterdir()
-                  if (d / JOURNAL_NAME).is_file() and not (d / MDF_NAME).exists())
+    return sorted(d for d in root.iterdir() if (d / JOURNAL_NAME).is_file() and (
+        not (d / MDF_NAME).exists() or _still_running(d / RUN_JSON_NAME)))
+
+
+def _still_running(run_json: Path) -> bool:
+    """run.json exists and holds no terminal state (a worker's run that never ended)."""
+    try:
+        data = json.loads(run_json.read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and data.get("state") not in ("finished", "aborted", "fault")

@@ -55,18 +55,21 @@ from realtime_worker.setup.run_tables import (
 
 
 def finish_run(r: RunCtx, snap: LoopStatsSnapshot, wall_s: float, params: dict[str, Any],
-               state: RunState) -> FinaliseReport:
-    """Journal -> MDF4, then run.json with the results (after the loop ended)."""
+               state: RunState) -> FinaliseReport | None:
+    """Journal -> MDF4, then run.json with the results (after the loop ended). A run whose
+    folder vanished has no journal left: run.json and events.json go into a new folder of
+    the same name, saying the recording is lost, and None is returned."""
     fmu_cost = r.res.close_fmu()
     rec = r.res.recorder
     rec.close()
-    report = rec.finalise()
+    report = rec.finalise() if rec.journal_path.is_file() else None
     summary = r.acc.finish(r.sim, wall_s)
     info, end_reason = r.info, r.progress.end_reason
     extra = {
         "ice_source": info.args.spec.ice_source.value, "pace": info.args.spec.pace.value,
         "speed_factor": info.factor, "state": state.value, "reason": end_reason,
-        "recording": recording_info(report),
+        "recording": recording_info(report) if report is not None else {
+            "lost": f"{rec.journal_path} vanished during the run (its folder was removed)"},
         "recorder": {"overflowed": rec.overflowed, "fault": rec.fault,
                      "max_queue": rec.stats.max_queue, "backpressure_waits": rec.stats.waits,
                      "backpressure_wait_s": rec.stats.wait_s},

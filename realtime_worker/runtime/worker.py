@@ -31,6 +31,7 @@ them over zenoh (``runtime/results_server.py`` answers on the transport's result
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import threading
@@ -57,7 +58,6 @@ from realtime_worker.runtime.bench_config import BenchConfig
 from realtime_worker.runtime.commands import TERMINAL_STATES as _TERMINAL
 from realtime_worker.runtime.commands import WorkerCommands
 from realtime_worker.runtime.loop import (
-    LATENESS_EDGES_NS,
     Loop,
     LoopConfig,
     LoopStatsSnapshot,
@@ -69,6 +69,7 @@ from realtime_worker.runtime.mdf_export import recover_all
 from realtime_worker.runtime.param_edits import ParamEdits
 from realtime_worker.runtime.results_server import ResultsServer
 from realtime_worker.runtime.run_context import RunCtx
+from realtime_worker.runtime.run_health import RunHealth, Trip
 from realtime_worker.runtime.run_resources import finish_run, mark_recovered
 from realtime_worker.runtime.supervisor import Command, Supervisor
 from realtime_worker.runtime.transport import CommandMailbox, WorkerTransport
@@ -112,6 +113,8 @@ class Worker(WorkerCommands):
         self.last_run: RunCtx | None = None
         self._pending_run: RunCtx | None = None
         self._faults: deque[c.FaultKind] = deque()
+        self.health = RunHealth(cfg.storage, self.runs_dir)
+        self._trips: deque[Trip] = deque()  # from the status thread's checks, for the loop
         self._shutdown = ""
         self._shown = S.IDLE  # published state: terminal only once the files are written
         self._finalising = False
@@ -229,9 +232,12 @@ class Worker(WorkerCommands):
                                 gc_disable=rt.gc_disable, switch_interval_s=0.0)
         n_trace = int(r.sim.cycle.duration_s / self.dt_s) + 120_000 if paced else 0
         res.trace = array("q", bytes(8 * n_trace))
+        late = self.cfg.loop.lateness.to_policy() if info.mode is Mode.REALTIME else None
         res.loop = Loop(self.step, LoopConfig(self.dt_s, info.mode, info.factor,
-                                              self.cfg.loop.spin_us * 1000, rt),
-                        between_steps=self._between, lateness_trace=res.trace)
+                                              self.cfg.loop.spin_us * 1000, rt, late),
+                        between_steps=self._between, lateness_trace=res.trace,
+                        on_trip=self._on_late_trip)
+        self._trips.clear()
         prog.tb0 = self._t_bench + self.dt_s
         # Off real time nobody waits for the model: the loop may wait for the journal writer
         # (a starved writer thread at 10x on a busy machine) instead of aborting the run.
@@ -266,7 +272,9 @@ class Worker(WorkerCommands):
         """After the loop: files (MDF4, run.json), waiting edits answered, the idle store."""
         try:
             report = finish_run(r, snap, loop_wall_s, self.edits.store.values(), self.sup.state)
-            if report.journal_kept:
+            if report is None:
+                self._info(f"run {r.run_id}: no recording (folder vanished)", c.Severity.WARNING)
+            elif report.journal_kept:
                 self._info(f"run {r.run_id}: journal kept next to the recording: "
                            f"{report.journal_kept}", c.Severity.WARNING)
         finally:
@@ -314,6 +322,8 @@ class Worker(WorkerCommands):
         pc = self.mailbox.poll()
         if pc is not None:
             self._dispatch(pc, r.sim.t_s)
+        if self._trips:
+            self._apply_trips()
 
     def step(self, k: int, t_s: float, period_s: float) -> None:
         """The run loop's step (ros2_control's read -> update -> write), then the supervisor's
@@ -558,7 +568,7 @@ class Worker(WorkerCommands):
         stats = c.LoopStats()
         if snap is not None:
             stats = c.LoopStats(snap.overruns, snap.late_gt_100us, snap.late_gt_1ms,
-                                _hist_p99_us(snap.lateness_hist, snap.max_late_us),
+                                snap.lateness_p99_us(),
                                 snap.step_p99_us)
         pace = r.info.args.spec.pace
         return c.Status(c.RunState(state.value), r.run_id, r.info.args.spec.cycle, s[_I_T],
@@ -574,6 +584,7 @@ class Worker(WorkerCommands):
             self._dirty.clear()
             try:
                 self.transport.offer_status(self.status())
+                self._check_run()
             except Exception:  # noqa: BLE001 - status must keep flowing
                 log.exception("status build failed")
             if not self._threads[0].is_alive():
@@ -581,23 +592,8 @@ class Worker(WorkerCommands):
 
 
 def _set_other(tid: int) -> None:
-    try:
+    with contextlib.suppress(OSError):  # the thread may have ended
         os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-    except OSError:
-        pass  # the thread has ended
-
-
-def _hist_p99_us(hist: tuple[int, ...], max_us: float) -> float:
-    """Upper edge of the histogram bin holding the 99th percentile of wake-up lateness."""
-    total = sum(hist)
-    if not total:
-        return 0.0
-    acc = 0
-    for i, n in enumerate(hist):
-        acc += n
-        if acc >= 0.99 * total:
-            return LATENESS_EDGES_NS[i] / 1e3 if i < len(LATENESS_EDGES_NS) else max_us
-    return max_us
 
 
 __all__ = ["ALL_CHANNELS", "Worker"]

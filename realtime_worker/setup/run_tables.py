@@ -153,6 +153,7 @@ def results(summary: Mapping[str, Any], loop: Any, bench_fuel_kg: float,
         "late_gt_1ms": loop.late_gt_1ms, "max_late_us": loop.max_late_us,
         "step_p50_us": loop.step_p50_us, "step_p99_us": loop.step_p99_us,
         "step_max_us": loop.step_max_us, "drift_ms": loop.drift_ms,
+        "skipped_cycles": loop.skipped_cycles,
     }
     out.update(extra)
     return out

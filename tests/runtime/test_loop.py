@@ -10,6 +10,7 @@ import pytest
 from realtime_worker.contract import Pace
 from realtime_worker.runtime.loop import (
     FakeClock,
+    LatenessPolicy,
     Loop,
     LoopConfig,
     RealtimeConfig,
@@ -153,3 +154,52 @@ def test_real_clock_runs_every_step() -> None:
     snap = loop.run(max_steps=50)
     assert ks == list(range(50)) and snap.cycles == 50
     assert sum(snap.lateness_hist) == 50
+
+
+def test_lateness_policy_skips_missed_cycles_instead_of_a_burst() -> None:
+    """A 3.5 ms step: cycle 101 runs at once (2.5 ms late), the 2 grid slots it overran are
+    skipped, and cycle 102 waits for the next slot (0.5 ms later) instead of running back to
+    back; model time still steps by dt."""
+    clock = FakeClock()
+    step = Recording(clock, cost_ns=10_000)
+    step.cost_at[100] = 3_500_000
+    trips: list[str] = []
+    loop = Loop(step, LoopConfig(dt_s=0.001, lateness=LatenessPolicy(max_late_ns=0)),
+                clock=clock, on_trip=trips.append)
+    snap = loop.run(max_steps=200)
+    assert [c[0] for c in step.calls] == list(range(200))
+    assert all(t == k * 0.001 for k, t, _ in step.calls)
+    assert snap.skipped_cycles == 2 and snap.late_gt_1ms == 1
+    assert step.calls[102][2] == pytest.approx(0.0005)
+    assert all(p == pytest.approx(0.001) for _, _, p in step.calls[103:])
+    assert trips == []
+
+
+def test_lateness_policy_trips_on_one_very_late_cycle_once() -> None:
+    clock = FakeClock()
+    clock.wake_late_ns = {50: 12_000_000, 80: 30_000_000}
+    trips: list[str] = []
+    loop = Loop(Recording(), LoopConfig(lateness=LatenessPolicy()), clock=clock,
+                on_trip=trips.append)
+    snap = loop.run(max_steps=100)
+    assert trips == ["cycle 51 started 12.0 ms late (limit 10 ms)"]
+    assert snap.skipped_cycles == 12 + 30
+
+
+def test_lateness_policy_trips_on_the_share_of_late_cycles_in_a_window() -> None:
+    """1.5 ms late every 100th cycle (1 %) is within the limit; every 90th is not."""
+    for every, tripped in ((100, False), (90, True)):
+        clock = FakeClock()
+        clock.wake_late_ns = {n: 1_500_000 for n in range(0, 3000, every)}
+        trips: list[str] = []
+        Loop(Recording(), LoopConfig(lateness=LatenessPolicy()), clock=clock,
+             on_trip=trips.append).run(max_steps=3000)
+        assert bool(trips) is tripped, (every, trips)
+    assert trips[0].startswith("11 cycles started more than 1 ms late within")
+
+
+def test_without_a_policy_late_cycles_are_caught_up_and_nothing_trips() -> None:
+    clock = FakeClock()
+    clock.wake_late_ns = {5: 50_000_000}
+    snap = Loop(Recording(), LoopConfig(), clock=clock).run(max_steps=100)
+    assert snap.skipped_cycles == 0 and snap.late_gt_1ms > 40  # the burst that followed

@@ -469,3 +469,21 @@ def test_mdf_start_time_of_an_old_journal_comes_from_the_run_metadata(tmp_path: 
     journal_to_mdf(path, run / MDF_NAME)
     with MDF(run / MDF_NAME) as mdf:
         assert mdf.header.start_time.timestamp() == pytest.approx(1_800_000_000.25, abs=1e-6)
+
+
+def test_a_journal_next_to_an_unverified_recording_is_recovered_and_removed(
+        tmp_path: Path) -> None:
+    """The worker died while verifying: recording.mf4 written, journal still there, run.json
+    still "running". The next start finalises it again; verified, the journal goes."""
+    run = _write_journal(tmp_path, 1000)
+    journal_to_mdf(run / JOURNAL_NAME, run / MDF_NAME)  # leaves the journal
+    (run / "run.json").write_text(json.dumps({"run_id": "r", "state": "running"}))
+    assert find_unfinalised(tmp_path) == [run]
+    rep = recover_all(tmp_path)[run]
+    assert not isinstance(rep, str) and rep.journal_kept == "" and rep.rows == 1000
+    assert not (run / JOURNAL_NAME).exists()
+    # a journal kept on purpose (run.json terminal) is left alone
+    kept = _write_journal(tmp_path / "k", 10)
+    journal_to_mdf(kept / JOURNAL_NAME, kept / MDF_NAME)
+    (kept / "run.json").write_text(json.dumps({"state": "aborted"}))
+    assert find_unfinalised(tmp_path / "k") == []
