@@ -14,6 +14,7 @@ from tests.worker.conftest import Rig
 @contextmanager
 def running_rig(tmp: Path, **cfg_changes: Any) -> Iterator[Rig]:
     """Started worker + link; ``cfg_changes`` replace top-level bench YAML sections."""
+    tmp.mkdir(parents=True, exist_ok=True)
     r = Rig(tmp, **cfg_changes)
     try:
         r.start_worker()
