@@ -5,8 +5,9 @@ bug), and the process stays up; afterwards it still runs a cycle to its end.
 Cases: random bytes, random msgpack documents, and near-valid requests (the envelope with
 random args, start specs made of the RunSpec's own fields with random values, uploaded cycle
 text, parameter edits, stop reasons) on every method, unknown method names, the test-only
-``inject_fault`` rpc and the results keys. A start that happens to be valid starts a run; the
-later cases then hit the run loop's command path too (a fuzzed abort or stop ends it).
+``inject_fault`` rpc and the results keys. Every other block of 500 cases meets a real-time
+run the test keeps going (the run loop's command path); a fuzzed start that happens to be
+valid starts one too.
 
 ``make test`` runs ``HEVBENCH_FUZZ_CASES`` cases (default 600); the 10,000-case run:
 ``HEVBENCH_FUZZ_CASES=10000 pytest -s tests/security/test_worker_fuzz.py``.
@@ -116,6 +117,8 @@ class Fuzzer:
         self.n = 0
         self.codes: Counter[str] = Counter()
         self.max_answer_s = 0.0
+        self.during_run = 0  # cases sent while a run was active (counted per block of 50)
+        self.runs_started = 0
 
     def query(self, suffix: str, payload: bytes) -> None:
         key = f"hevbench/{BENCH}/{suffix}"
@@ -135,6 +138,19 @@ class Fuzzer:
         if self.n % 50 == 0:
             assert self.rig.worker.proc is not None
             assert self.rig.worker.proc.poll() is None, self.rig.worker.log_text()[-3000:]
+            self.keep_a_run_going()
+
+    def keep_a_run_going(self) -> None:
+        """Every other block of cases meets a real-time run (the loop's command path): a
+        fuzzed abort, stop or pause that ended it is followed by a new one."""
+        st = self.rig.col.last_status()
+        active = st is not None and st.state in (c.RunState.RUNNING, c.RunState.PAUSED)
+        self.during_run += 50 if active else 0
+        if not active and (self.n // 500) % 2 == 1:
+            self.rig.call("reset")
+            rep = self.rig.call("start", {"spec": {"cycle": "nedc", "pace": "realtime"}})
+            assert rep.ok, rep.error
+            self.runs_started += 1
 
 
 def _code(suffix: str, data: bytes) -> str:
@@ -176,7 +192,8 @@ def test_fuzzed_requests_never_kill_or_hang_the_worker(fuzz: Fuzzer, tmp_path: P
     rig = fuzz.rig
     assert rig.worker.proc is not None and rig.worker.proc.poll() is None
     summary = {"cases": fuzz.n, "wall_s": round(wall, 1), "max_answer_s": round(
-        fuzz.max_answer_s, 3), "replies": dict(fuzz.codes), "worker_deaths": 0, "hangs": 0}
+        fuzz.max_answer_s, 3), "replies": dict(fuzz.codes), "worker_deaths": 0, "hangs": 0,
+        "cases_during_a_run": fuzz.during_run, "runs_started_by_the_test": fuzz.runs_started}
     print("fuzz summary:", json.dumps(summary))
     assert fuzz.n >= CASES
     # still a working worker: end whatever run the fuzz started, then drive a short cycle
