@@ -82,6 +82,8 @@ class ResultsServer:
         except ValueError as exc:
             raise _Refused(c.ErrorCode.UNAVAILABLE,
                            f"run {run_id}: run.json unreadable: {exc}") from None
+        if not isinstance(data, dict):
+            raise _Refused(c.ErrorCode.UNAVAILABLE, f"run {run_id}: run.json holds no object")
         try:
             state = c.RunState(str(data.get("state")))
         except ValueError:

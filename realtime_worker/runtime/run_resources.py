@@ -165,7 +165,11 @@ def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: st
     recorder = Recorder(run_dir, ALL_CHANNELS, dt, metadata=meta, queue_rows=rc.queue_rows,
                         block_rows=rc.block_rows, fsync_interval_s=rc.fsync_interval_s)
     recorder.start()
-    write_run_json(run_dir, dict(meta, state="running", parameters=params))
+    try:
+        write_run_json(run_dir, dict(meta, state="running", parameters=params))
+    except BaseException:  # e.g. the disk full: no writer thread is left behind
+        recorder.close()
+        raise
     info = RunInfo(run_id=run_id, run_dir=run_dir, args=args, meta=meta, mode=mode,
                    factor=factor, bench_source=bench_source,
                    max_dyno_rad_s=cfg.link.max_dyno_speed_rad_s)

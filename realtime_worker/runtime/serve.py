@@ -78,12 +78,15 @@ def main(args: argparse.Namespace) -> int:
              list(cfg.zenoh.connect), list(cfg.zenoh.listen), cfg.data_dir)
     print("READY", flush=True)
     deadline = time.monotonic() + args.max_s if args.max_s is not None else None
+    died = False
     while not stop.wait(0.2):
         if deadline is not None and time.monotonic() > deadline:
             worker.request_shutdown("max-s reached")
             break
-        if not worker.alive():
+        if not worker.alive():  # never by a request (each is refused or answered internal)
+            died = True
+            log.error("worker %s: control thread ended unexpectedly", cfg.bench)
             break
     ok = worker.join(30.0)
     log.info("worker %s stopped%s", cfg.bench, "" if ok else " (control thread stuck)")
-    return 0 if ok else 1
+    return 0 if ok and not died else 1

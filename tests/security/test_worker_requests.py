@@ -82,3 +82,15 @@ def test_a_garbage_or_non_conforming_fmu_is_refused_and_the_worker_stays_up(
     assert not any((rig.data_dir / "runs").glob("*")) if (rig.data_dir / "runs").exists() \
         else True  # refused before anything was written
     _still_serves(rig, tmp_path)
+
+
+def test_results_of_a_run_json_that_is_no_object_are_refused_not_internal(
+        tmp_path: Path) -> None:
+    from realtime_worker.runtime.results_server import ResultsServer
+
+    (tmp_path / "r1").mkdir()
+    (tmp_path / "r1" / "run.json").write_text("[1, 2]")
+    reply = ResultsServer("virtual", tmp_path).answer(c.run_manifest_key("virtual", "r1"), None)
+    err = c.decode_manifest_reply(reply)
+    assert isinstance(err, c.RpcError) and err.code is c.ErrorCode.UNAVAILABLE, err
+    assert "run.json holds no object" in err.message
