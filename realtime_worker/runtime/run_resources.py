@@ -55,18 +55,21 @@ from realtime_worker.setup.run_tables import (
 
 
 def finish_run(r: RunCtx, snap: LoopStatsSnapshot, wall_s: float, params: dict[str, Any],
-               state: RunState) -> FinaliseReport:
-    """Journal -> MDF4, then run.json with the results (after the loop ended)."""
+               state: RunState) -> FinaliseReport | None:
+    """Journal -> MDF4, then run.json with the results (after the loop ended). A run whose
+    folder vanished has no journal left: run.json and events.json go into a new folder of
+    the same name, saying the recording is lost, and None is returned."""
     fmu_cost = r.res.close_fmu()
     rec = r.res.recorder
     rec.close()
-    report = rec.finalise()
+    report = rec.finalise() if rec.journal_path.is_file() else None
     summary = r.acc.finish(r.sim, wall_s)
     info, end_reason = r.info, r.progress.end_reason
     extra = {
         "ice_source": info.args.spec.ice_source.value, "pace": info.args.spec.pace.value,
         "speed_factor": info.factor, "state": state.value, "reason": end_reason,
-        "recording": recording_info(report),
+        "recording": recording_info(report) if report is not None else {
+            "lost": f"{rec.journal_path} vanished during the run (its folder was removed)"},
         "recorder": {"overflowed": rec.overflowed, "fault": rec.fault,
                      "max_queue": rec.stats.max_queue, "backpressure_waits": rec.stats.waits,
                      "backpressure_wait_s": rec.stats.wait_s},
@@ -162,7 +165,11 @@ def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: st
     recorder = Recorder(run_dir, ALL_CHANNELS, dt, metadata=meta, queue_rows=rc.queue_rows,
                         block_rows=rc.block_rows, fsync_interval_s=rc.fsync_interval_s)
     recorder.start()
-    write_run_json(run_dir, dict(meta, state="running", parameters=params))
+    try:
+        write_run_json(run_dir, dict(meta, state="running", parameters=params))
+    except BaseException:  # e.g. the disk full: no writer thread is left behind
+        recorder.close()
+        raise
     info = RunInfo(run_id=run_id, run_dir=run_dir, args=args, meta=meta, mode=mode,
                    factor=factor, bench_source=bench_source,
                    max_dyno_rad_s=cfg.link.max_dyno_speed_rad_s)
