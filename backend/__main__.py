@@ -23,7 +23,7 @@ def main() -> int:
         # under the launcher, which prints the first-login link last
         app = create_app(settings, on_first_login=_hand_over
                          if settings.first_login_handoff else None)
-    except BindRefused as exc:
+    except (BindRefused, ValueError) as exc:  # ValueError: zenoh settings or credentials
         print(f"hevbench backend: {exc}", file=sys.stderr)
         return 2
     uvicorn.run(app, host=settings.host, port=settings.port, log_level="info")

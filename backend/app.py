@@ -47,6 +47,7 @@ from backend.routers import (
 from backend.run_copies import RunCopies
 from backend.security import FIRST_USER, bootstrap_first_user, first_login_message
 from backend.settings import Settings, check_bind
+from realtime_worker.io.zenoh_config import ZenohSettings
 
 log = logging.getLogger("hevbench.backend")
 FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend"
@@ -65,13 +66,10 @@ class FrontendFiles(StaticFiles):
         await super().__call__(scope, receive, send)
 
 
-def _default_link(settings: Settings) -> BenchLink:
+def _default_link(zenoh_settings: ZenohSettings) -> BenchLink:
     from backend.zenoh_link import ZenohLink  # the only module that imports zenoh
-    from realtime_worker.io.zenoh_config import ZenohSettings
 
-    zs = ZenohSettings.model_validate({"listen": tuple(settings.zenoh_listen),
-                                       "connect": tuple(settings.zenoh_connect)})
-    link: BenchLink = ZenohLink(zs)
+    link: BenchLink = ZenohLink(zenoh_settings)
     return link
 
 
@@ -99,6 +97,8 @@ def create_app(settings: Settings, link: BenchLink | None = None,
     """``on_first_login`` (``python -m backend`` under the launcher) gets the one-time login
     URL of a first start (None when there are users) instead of the log, before serving."""
     check_bind(settings)
+    # checked before serving: a bad zenoh setting or credentials file is a clear ValueError
+    zenoh_settings = ZenohSettings.from_backend(settings)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -106,7 +106,7 @@ def create_app(settings: Settings, link: BenchLink | None = None,
         db.migrate()
         repo = Repo(db)
         settings.runs_dir.mkdir(parents=True, exist_ok=True)
-        the_link = link if link is not None else _default_link(settings)
+        the_link = link if link is not None else _default_link(zenoh_settings)
         hub = LiveHub()
         fleet = Fleet(the_link, repo, hub, settings.bench_stale_s, settings.runs_dir,
                       settings.rpc_timeout_s)

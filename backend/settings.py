@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ipaddress
 from pathlib import Path
+from typing import Any, Literal
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -35,6 +36,14 @@ class Settings(BaseSettings):
     # Zenoh: the backend listens, workers connect (embedded default, no router needed).
     zenoh_listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
     zenoh_connect: list[str] = Field(default_factory=list)
+    # peer (default) or client of a site router; credentials and TLS of the backend's zenoh
+    # identity: a folder made by `python -m realtime_worker credentials init` (usrpwd,
+    # dictionary, TLS files), or the files one by one (realtime_worker/io/zenoh_config.py).
+    zenoh_mode: Literal["peer", "client"] = "peer"
+    zenoh_identity: Path | None = None
+    zenoh_credentials: Path | None = None
+    zenoh_dictionary: Path | None = None
+    zenoh_tls: dict[str, Any] | None = None  # {"root_ca", "certificate", "private_key"}
     rpc_timeout_s: float = Field(default=2.0, gt=0)
     # A bench with no liveliness token or no status for this long is offline.
     bench_stale_s: float = Field(default=1.5, gt=0)

@@ -20,6 +20,7 @@ from realtime_worker.io.cycle_files import CycleFileError
 from realtime_worker.io.map_files import MapFileError
 from realtime_worker.io.vehicle_files import VehicleConfigError
 from realtime_worker.model.cycles import CycleError
+from realtime_worker.runtime.credentials import add_parser as add_credentials_parser
 from realtime_worker.runtime.serve import add_parser as add_serve_parser
 
 # RunSpec fields the offline runner has no use for: it simulates the ICE, as fast as it goes
@@ -139,6 +140,7 @@ def main(argv: list[str] | None = None) -> int:
                      help="timeseries.parquet sample rate (default 100 Hz)")
     sim.set_defaults(func=_simulate)
     add_serve_parser(sub)
+    add_credentials_parser(sub)
     args = ap.parse_args(argv)
     try:
         return int(args.func(args))

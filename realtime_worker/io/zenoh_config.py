@@ -7,10 +7,17 @@ Policy, enforced whatever a file says:
 
 - multicast scouting is always off; gossip scouting is off unless ``gossip: true`` (useful only
   with routers across machines);
-- listen endpoints are always explicit: ``tcp/<address>:<port>`` with a concrete address, never
-  ``0.0.0.0``/``[::]`` (a zenoh peer without listen endpoints listens on every interface, so a
-  peer without any is refused);
-- ``listen``, ``connect``, ``mode`` and ``scouting`` are typed fields, not free ``overrides``.
+- endpoints are ``tcp/<host>:<port>`` or ``tls/<host>:<port>``; listen endpoints are always
+  explicit (a zenoh peer or router without listen endpoints listens on every interface, so one
+  without any is refused);
+- a listen endpoint off loopback (an interface address, a host name, ``0.0.0.0``/``[::]``) is
+  accepted only on an authenticated link: a usrpwd ``dictionary`` (every connecting process
+  must give a listed user and password), or a ``tls/`` endpoint with mutual TLS;
+- a process with a ``dictionary`` and no connect endpoints (every link is incoming: the
+  backend alone, a router) applies the access control generated from the dictionary's
+  identities (``zenoh_auth.access_control``);
+- ``listen``, ``connect``, ``mode``, ``scouting``, ``transport/auth``, ``transport/link/tls``
+  and ``access_control`` are typed fields, not free ``overrides``.
 
 Worker fallback (how a worker runs alone): the worker opens in peer mode with BOTH its connect
 endpoint (the backend, ``tcp/127.0.0.1:7447``) and its own explicit listen endpoint
@@ -22,6 +29,7 @@ reach a lone worker on its listen port. No second open, no probing of ports.
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import re
 from pathlib import Path
@@ -30,29 +38,58 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from realtime_worker.io import yaml_unique
+from realtime_worker.io import yaml_unique, zenoh_auth
 
 BACKEND_ENDPOINT = "tcp/127.0.0.1:7447"
 WORKER_LISTEN_ENDPOINT = "tcp/127.0.0.1:7448"
 
-_ENDPOINT_RE = re.compile(r"tcp/(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(?P<port>\d{1,5})")
+_ENDPOINT_RE = re.compile(
+    r"(?P<proto>tcp|tls)/(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(?P<port>\d{1,5})")
 _UNSPECIFIED = {"0.0.0.0", "[::]", "[0:0:0:0:0:0:0:0]"}
-_TYPED_KEYS = ("mode", "connect", "listen", "scouting")
+_TYPED_KEYS = ("mode", "connect", "listen", "scouting", "access_control", "transport/auth",
+               "transport/link/tls")
 
 
 def _check_endpoint(ep: str, *, listen: bool) -> str:
     m = _ENDPOINT_RE.fullmatch(ep)
     if m is None:
-        raise ValueError(f"endpoint {ep!r} must look like tcp/127.0.0.1:7447")
+        raise ValueError(f"endpoint {ep!r} must look like tcp/127.0.0.1:7447 or "
+                         "tls/bench-pc.example.org:7447")
     port = int(m["port"])
     if not 0 <= port <= 65535:
         raise ValueError(f"endpoint {ep!r}: port {port} out of range")
-    if m["host"] in _UNSPECIFIED:
-        raise ValueError(f"endpoint {ep!r}: the unspecified address binds every interface; "
-                         "give an explicit address such as 127.0.0.1")
+    if not listen and m["host"] in _UNSPECIFIED:
+        raise ValueError(f"connect endpoint {ep!r}: the unspecified address cannot be "
+                         "connected to")
     if not listen and port == 0:
         raise ValueError(f"connect endpoint {ep!r}: port 0 cannot be connected to")
     return ep
+
+
+def _on_loopback(ep: str) -> bool:
+    m = _ENDPOINT_RE.fullmatch(ep)
+    host = m["host"].strip("[]") if m else ""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+class ZenohTls(BaseModel):
+    """TLS of ``tls/`` endpoints: the CA that signed every hevbench certificate, and this
+    process's own certificate and key (used when it listens and when it connects). ``mutual``
+    makes a listener require a client certificate signed by the CA."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    root_ca: Path
+    certificate: Path
+    private_key: Path
+    mutual: bool = True
+    # The connected host name must be in the listener certificate's subjectAltName.
+    verify_name: bool = True
 
 
 class ZenohSettings(BaseModel):
@@ -61,9 +98,14 @@ class ZenohSettings(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    mode: Literal["peer", "client"] = "peer"
+    mode: Literal["peer", "client", "router"] = "peer"
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
+    # usrpwd: this process's "user:password" file (sent when it connects), and the dictionary
+    # of who may connect to its listen endpoints (zenoh_auth module doc)
+    credentials: Path | None = None
+    dictionary: Path | None = None
+    tls: ZenohTls | None = None
     gossip: bool = False
     # Retry of connect endpoints in the background (a worker waiting for its backend).
     connect_retry_init_ms: int = Field(250, ge=10, le=60_000)
@@ -88,9 +130,11 @@ class ZenohSettings(BaseModel):
     @classmethod
     def _overrides_ok(cls, v: dict[str, Any]) -> dict[str, Any]:
         for key, value in v.items():
-            root = key.strip("/").split("/")[0]
-            if root in _TYPED_KEYS:
-                raise ValueError(f"override {key!r}: set {root!r} through its typed setting")
+            path = key.strip("/")
+            typed = next((t for t in _TYPED_KEYS if path == t or path.startswith(t + "/")
+                          or t.startswith(path + "/")), None)
+            if typed is not None:
+                raise ValueError(f"override {key!r}: set {typed!r} through its typed setting")
             try:
                 json.dumps(value)
             except (TypeError, ValueError) as exc:
@@ -99,8 +143,8 @@ class ZenohSettings(BaseModel):
 
     @model_validator(mode="after")
     def _mode_ok(self) -> ZenohSettings:
-        if self.mode == "peer" and not self.listen:
-            raise ValueError("a zenoh peer needs explicit listen endpoints "
+        if self.mode != "client" and not self.listen:
+            raise ValueError(f"a zenoh {self.mode} needs explicit listen endpoints "
                              "(without them it listens on every interface)")
         if self.mode == "client" and self.listen:
             raise ValueError("a zenoh client does not listen; remove the listen endpoints")
@@ -108,7 +152,25 @@ class ZenohSettings(BaseModel):
             raise ValueError("a zenoh client needs at least one connect endpoint (a router)")
         if self.connect_retry_max_ms < self.connect_retry_init_ms:
             raise ValueError("connect_retry_max_ms must be >= connect_retry_init_ms")
+        self._auth_ok()
         return self
+
+    def _auth_ok(self) -> None:
+        if any(e.startswith("tls/") for e in self.connect + self.listen) and self.tls is None:
+            raise ValueError("tls/ endpoints need the tls settings (root_ca, certificate, "
+                             "private_key)")
+        for ep in self.listen:
+            mutual_tls = ep.startswith("tls/") and self.tls is not None and self.tls.mutual
+            if not _on_loopback(ep) and self.dictionary is None and not mutual_tls:
+                raise ValueError(
+                    f"listen endpoint {ep!r} is off loopback and unauthenticated: set a "
+                    "usrpwd dictionary (zenoh credentials) or use a tls/ endpoint with "
+                    "mutual TLS, or listen on 127.0.0.1")
+
+    @property
+    def applies_access_control(self) -> bool:
+        """Every link is incoming and authenticated by the dictionary (module doc)."""
+        return self.dictionary is not None and not self.connect and self.mode != "client"
 
     @classmethod
     def worker_default(cls, **changes: Any) -> ZenohSettings:
@@ -121,6 +183,19 @@ class ZenohSettings(BaseModel):
     def backend_default(cls, **changes: Any) -> ZenohSettings:
         """Listen on tcp/127.0.0.1:7447 for workers; connect nowhere."""
         return cls.model_validate({"listen": (BACKEND_ENDPOINT,), **changes})
+
+    @classmethod
+    def from_backend(cls, settings: Any) -> ZenohSettings:
+        """The zenoh settings of the backend's ``HEVBENCH_ZENOH_*`` fields
+        (``backend.settings.Settings``); a client does not listen."""
+        fields: dict[str, Any] = {
+            "mode": settings.zenoh_mode, "connect": tuple(settings.zenoh_connect),
+            "listen": () if settings.zenoh_mode == "client" else tuple(settings.zenoh_listen)}
+        if settings.zenoh_identity is not None:
+            fields.update(zenoh_auth.identity_settings(settings.zenoh_identity))
+        fields.update({k: v for k in ("credentials", "dictionary", "tls")
+                       if (v := getattr(settings, f"zenoh_{k}")) is not None})
+        return cls.model_validate(fields)
 
     @classmethod
     def from_yaml(cls, path: Path, default: ZenohSettings) -> ZenohSettings:
@@ -138,11 +213,30 @@ class ZenohEndpoints(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
+    mode: Literal["peer", "client"] = "peer"
     connect: tuple[str, ...] = (BACKEND_ENDPOINT,)
     listen: tuple[str, ...] = (WORKER_LISTEN_ENDPOINT,)
+    # A credentials folder of one identity (``credentials init``): usrpwd, dictionary, TLS
+    # files; or the files one by one.
+    identity: Path | None = None
+    credentials: Path | None = None
+    dictionary: Path | None = None
+    tls: ZenohTls | None = None
+
+    @model_validator(mode="after")
+    def _valid(self) -> ZenohEndpoints:
+        self.settings()
+        return self
 
     def settings(self) -> ZenohSettings:
-        return ZenohSettings.worker_default(connect=self.connect, listen=self.listen)
+        fields: dict[str, Any] = {"mode": self.mode, "connect": self.connect,
+                                  "listen": () if self.mode == "client" else self.listen}
+        if self.identity is not None:
+            fields.update(zenoh_auth.identity_settings(self.identity))
+        fields.update({k: v for k, v in (("credentials", self.credentials),
+                                         ("dictionary", self.dictionary),
+                                         ("tls", self.tls)) if v is not None})
+        return ZenohSettings.worker_default(**fields)
 
 
 def bench_file_endpoints(path: str | Path) -> ZenohEndpoints:
@@ -181,6 +275,25 @@ def build_config(settings: ZenohSettings) -> Any:
     # A listen port already in use must fail loudly at open, not leave a deaf process.
     put("listen/exit_on_failure", True)
     put("transport/link/tx/lease", settings.lease_ms)
+    if settings.credentials is not None:
+        user, password = zenoh_auth.read_credentials(settings.credentials)
+        put("transport/auth/usrpwd/user", user)
+        put("transport/auth/usrpwd/password", password)
+    if settings.dictionary is not None:
+        users = zenoh_auth.dictionary_users(settings.dictionary)  # checked before zenoh reads it
+        put("transport/auth/usrpwd/dictionary_file", str(settings.dictionary))
+        if settings.applies_access_control:
+            put("access_control", zenoh_auth.access_control(users))
+    if settings.tls is not None:
+        t = settings.tls
+        for f in (t.root_ca, t.certificate, t.private_key):
+            if not f.is_file():
+                raise zenoh_auth.CredentialsError(f"zenoh tls: no file {f}")
+        put("transport/link/tls", {
+            "root_ca_certificate": str(t.root_ca), "enable_mtls": t.mutual,
+            "listen_certificate": str(t.certificate), "listen_private_key": str(t.private_key),
+            "connect_certificate": str(t.certificate), "connect_private_key": str(t.private_key),
+            "verify_name_on_connect": t.verify_name})
     for key, value in settings.overrides.items():
         put(key.strip("/"), value)
     return cfg

@@ -31,6 +31,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="zenoh connect endpoint (repeatable), e.g. tcp/127.0.0.1:7447")
     p.add_argument("--zenoh-listen", action="append", default=None,
                    help="zenoh listen endpoint (repeatable, explicit address)")
+    p.add_argument("--zenoh-mode", choices=("peer", "client"), default=None,
+                   help="zenoh mode: peer (default) or client of a site router")
+    p.add_argument("--zenoh-identity", default=None,
+                   help="this worker's zenoh credentials folder (credentials init/certs)")
     p.add_argument("--max-s", type=float, default=None,
                    help="shut down cleanly after this many seconds")
     p.add_argument("--log-level", default="INFO")
@@ -46,13 +50,13 @@ def main(args: argparse.Namespace) -> int:
         overrides["data_dir"] = args.data_dir
     try:
         cfg = load_bench_config(Path(args.config), **overrides)
-        if args.zenoh_connect is not None or args.zenoh_listen is not None:
-            z = cfg.zenoh.model_copy(update={
-                k: tuple(v) for k, v in (("connect", args.zenoh_connect),
-                                         ("listen", args.zenoh_listen)) if v is not None})
-            cfg = cfg.model_copy(update={"zenoh": type(cfg.zenoh).model_validate(
-                z.model_dump())})
-            cfg.zenoh.settings()  # validate the endpoints now, with a clear error
+        flags = {"connect": args.zenoh_connect and tuple(args.zenoh_connect),
+                 "listen": args.zenoh_listen and tuple(args.zenoh_listen),
+                 "mode": args.zenoh_mode, "identity": args.zenoh_identity}
+        if any(v is not None for v in flags.values()):
+            z = {**cfg.zenoh.model_dump(), **{k: v for k, v in flags.items() if v is not None}}
+            # validated as a whole, with a clear error naming the setting
+            cfg = cfg.model_copy(update={"zenoh": type(cfg.zenoh).model_validate(z)})
     except (BenchConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

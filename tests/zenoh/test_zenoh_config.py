@@ -30,12 +30,16 @@ def test_defaults() -> None:
 
 @pytest.mark.parametrize(("changes", "message"), [
     ({"listen": []}, "needs explicit listen endpoints"),
-    ({"listen": ["tcp/0.0.0.0:7448"]}, "unspecified address"),
-    ({"listen": ["tcp/[::]:7448"]}, "unspecified address"),
+    ({"listen": ["tcp/0.0.0.0:7448"]}, "off loopback and unauthenticated"),
+    ({"listen": ["tcp/[::]:7448"]}, "off loopback and unauthenticated"),
     ({"listen": ["udp/127.0.0.1:7448"]}, "must look like tcp/"),
+    ({"listen": ["tcp/10.1.2.3:7448"]}, "off loopback and unauthenticated"),
+    ({"listen": ["tls/127.0.0.1:7448"]}, "need the tls settings"),
+    ({"overrides": {"transport/auth/usrpwd/user": "x"}}, "typed setting"),
+    ({"overrides": {"transport": {"auth": {}}}}, "typed setting"),
     ({"connect": ["tcp/127.0.0.1:0"]}, "port 0 cannot be connected"),
     ({"connect": ["tcp/127.0.0.1:99999"]}, "out of range"),
-    ({"mode": "router"}, "mode"),
+    ({"mode": "gateway"}, "mode"),
     ({"mode": "client"}, "client does not listen"),
     ({"overrides": {"scouting/multicast/enabled": True}}, "typed setting"),
     ({"overrides": {"listen/endpoints": ["tcp/0.0.0.0:1"]}}, "typed setting"),
@@ -127,8 +131,8 @@ def test_bench_file_endpoints_reads_the_zenoh_section_alone(tmp_path: Path) -> N
         with pytest.raises(ValueError, match=problem):
             bench_file_endpoints(bad)
     bad.write_text("zenoh: {listen: ['tcp/0.0.0.0:7448']}\n")  # checked as zenoh settings
-    with pytest.raises(ValueError, match="unspecified address"):
-        bench_file_endpoints(bad).settings()
+    with pytest.raises(ValueError, match="off loopback and unauthenticated"):
+        bench_file_endpoints(bad)
 
 
 def test_launcher_worker_ports_come_from_the_bench_file(tmp_path: Path) -> None:
