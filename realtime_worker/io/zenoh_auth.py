@@ -160,8 +160,6 @@ def _write_private(path: Path, text: str) -> None:
 
 def _may_connect(listener: str, user: str) -> bool:
     kind = role(listener)[0]
-    if user == listener:
-        return False
     if kind == "router":
         return True
     if kind == "backend":

@@ -88,16 +88,17 @@ class Backend:
         over zenoh only (``backend/run_copies.py``)."""
         return Path(self.settings.data_dir).parent / f"worker-{bench}-data"
 
-    def start_real_worker(self, max_s: float = 120.0,
-                          realtime: bool = False) -> subprocess.Popen[bytes]:
+    def start_real_worker(self, max_s: float = 120.0, realtime: bool = False,
+                          zenoh: dict[str, Any] | None = None) -> subprocess.Popen[bytes]:
         """The real worker on the virtual bench: its YAML with random loopback ports, a data
         dir of its own and no SCHED_FIFO/affinity/mlockall (shared 2-core machine), unless
         `realtime` (benchmarks: the YAML's own SCHED_FIFO + CPU affinity, as deployed).
-        `max_s` bounds its lifetime, so it stops by itself whatever happens to the test."""
+        `max_s` bounds its lifetime, so it stops by itself whatever happens to the test.
+        `zenoh`: more fields of the YAML's zenoh section (identity, mode, connect, ...)."""
         cfg = yaml.safe_load((REPO / "configs/benches/virtual.yaml").read_text())
         cfg["link"]["channel"] = f"be-{os.getpid()}-{self.zenoh_port}-{len(self.procs)}"
         cfg["zenoh"] = {"connect": [f"tcp/127.0.0.1:{self.zenoh_port}"],
-                        "listen": [f"tcp/127.0.0.1:{free_port()}"]}
+                        "listen": [f"tcp/127.0.0.1:{free_port()}"], **(zenoh or {})}
         cfg["data_dir"] = str(self.worker_data_dir(REAL_BENCH))
         if not realtime:
             cfg["loop"]["realtime"] = {"cpu_affinity": None, "sched_fifo": False,
