@@ -33,7 +33,7 @@ def make_identities(folder: Path, benches: tuple[str, ...] = (REAL_BENCH, "other
 
 
 def raw_config(connect: str, user: str | None = None, password: str | None = None,
-               mode: str = "client", **tls: str) -> Any:
+               mode: str = "client", **tls: object) -> Any:
     """A plain zenoh config as any program on the network could write it (no hevbench
     policy): one connect endpoint, optional usrpwd, optional ``transport/link/tls`` keys."""
     cfg = zenoh.Config()
