@@ -7,7 +7,13 @@
 #   docker compose logs backend | grep token=      # the one-time login URL (first start)
 #   open http://127.0.0.1:8000/
 #
-# Everything talks through the router (tcp/zenoh:7447); multicast scouting is off everywhere.
+# Everything talks through the router (tcp/zenoh:7447, zenoh clients); multicast scouting is
+# off everywhere. Every zenoh link is authenticated: the one-shot `credentials` service makes
+# each identity's usrpwd credentials at first start (kept afterwards; rotate them with
+# `docker compose run --rm credentials python -m realtime_worker credentials rotate --dir
+# /credentials`, then restart), and each service mounts only its own identity's folder. The
+# router applies the access control of docker/zenoh/router.json5. Backend and worker share no
+# volume: the backend copies finished runs from the worker over zenoh.
 
 x-hevbench: &hevbench
   build:
@@ -15,16 +21,35 @@ x-hevbench: &hevbench
     dockerfile: docker/Dockerfile
   image: hevbench:latest
   restart: unless-stopped
-  volumes:
-    - hevbench-data:/app/data
+
+# An identity's credentials folder (made by the `credentials` service), read-only at /app/zenoh.
+x-identity: &identity
+  type: volume
+  source: zenoh-credentials
+  target: /app/zenoh
+  read_only: true
 
 services:
+  credentials:
+    <<: *hevbench
+    restart: "no"
+    user: root   # writes the volume, then hands each folder to the image's user (uid 1000)
+    command: ["sh", "-c", "python -m realtime_worker credentials init --dir /credentials --backend backend --bench virtual --router && chown -R 1000 /credentials"]
+    volumes:
+      - zenoh-credentials:/credentials
+    healthcheck:
+      disable: true
+
   zenoh:
     image: eclipse/zenoh:1.10.2
     restart: unless-stopped
     command: ["--config", "/zenoh/router.json5"]
     volumes:
       - ./docker/zenoh/router.json5:/zenoh/router.json5:ro
+      - {<<: *identity, target: /zenoh/credentials, volume: {subpath: router}}
+    depends_on:
+      credentials:
+        condition: service_completed_successfully
     ports:
       - "127.0.0.1:7447:7447"   # workers on the host network (see worker-can0) connect here
     healthcheck:
@@ -41,9 +66,15 @@ services:
       HEVBENCH_PORT: "8000"
       HEVBENCH_DATA_DIR: /app/data
       HEVBENCH_DATABASE_PATH: /app/data/hevbench.sqlite3
+      HEVBENCH_ZENOH_MODE: client
       HEVBENCH_ZENOH_CONNECT: '["tcp/zenoh:7447"]'
-      HEVBENCH_ZENOH_LISTEN: '["tcp/0.0.0.0:7450"]'
+      HEVBENCH_ZENOH_IDENTITY: /app/zenoh
       HEVBENCH_RERUN_BIND: 0.0.0.0
+      HEVBENCH_RERUN_GRPC_PORT: "9876"
+      HEVBENCH_RERUN_WEB_PORT: "9090"
+    volumes:
+      - backend-data:/app/data
+      - {<<: *identity, volume: {subpath: backend}}
     ports:
       - "127.0.0.1:8000:8000"   # console + API (+ the Rerun web viewer, relayed at /api/viewer/web/)
       - "127.0.0.1:9876:9876"   # Rerun gRPC proxy: the viewer in the browser streams from it
@@ -62,8 +93,11 @@ services:
   worker-virtual:
     <<: *hevbench
     command: ["python", "-m", "realtime_worker", "serve", "--config", "configs/benches/virtual.yaml",
-              "--data-dir", "/app/data",
-              "--zenoh-connect", "tcp/zenoh:7447", "--zenoh-listen", "tcp/0.0.0.0:7448"]
+              "--data-dir", "/app/data", "--zenoh-mode", "client",
+              "--zenoh-connect", "tcp/zenoh:7447", "--zenoh-identity", "/app/zenoh"]
+    volumes:
+      - worker-virtual-data:/app/data
+      - {<<: *identity, volume: {subpath: worker-virtual}}
     # Real-time scheduling for the 1 kHz loop (the worker falls back without it and says so).
     cap_add: [SYS_NICE, IPC_LOCK]
     ulimits:
@@ -85,13 +119,19 @@ services:
   # A worker on a real bench over SocketCAN (Linux host with can0 up:
   #   ip link set can0 type can bitrate 500000 && ip link set can0 up).
   # Host network so the container sees can0; it reaches the router on the published loopback
-  # port. Copy configs/benches/socketcan_example.yaml, set `bench:` and the limits of the cell.
+  # port. Copy configs/benches/socketcan_example.yaml, set `bench:` and the limits of the cell,
+  # and add `--bench <its name>` to the credentials command (identity worker-<name>; the
+  # subpath below and the router's access control name it too).
   # worker-can0:
   #   <<: *hevbench
   #   network_mode: host
   #   command: ["python", "-m", "realtime_worker", "serve",
   #             "--config", "configs/benches/socketcan_example.yaml", "--data-dir", "/app/data",
-  #             "--zenoh-connect", "tcp/127.0.0.1:7447", "--zenoh-listen", "tcp/127.0.0.1:7449"]
+  #             "--zenoh-mode", "client", "--zenoh-connect", "tcp/127.0.0.1:7447",
+  #             "--zenoh-identity", "/app/zenoh"]
+  #   volumes:
+  #     - ./data/worker-can0:/app/data
+  #     - {<<: *identity, volume: {subpath: worker-virtual}}   # worker-<its bench>
   #   cap_add: [SYS_NICE, IPC_LOCK, NET_ADMIN]
   #   ulimits:
   #     memlock: -1
@@ -101,4 +141,6 @@ services:
   #       condition: service_healthy
 
 volumes:
-  hevbench-data:
+  zenoh-credentials:
+  backend-data:
+  worker-virtual-data:

@@ -46,6 +46,8 @@ def settings_env(settings: Settings) -> dict[str, str]:
     """HEVBENCH_* variables that reproduce `settings` in a child process."""
     env: dict[str, str] = {}
     for name, value in settings.model_dump(mode="json").items():
+        if value is None:  # unset optional setting: the child's default is None too
+            continue
         key = f"HEVBENCH_{name.upper()}"
         env[key] = json.dumps(value) if isinstance(value, (list, dict, bool)) else str(value)
     return env

@@ -91,7 +91,10 @@ def test_structure_health_and_order() -> None:
     for name, s in svc.items():
         assert "healthcheck" in s, f"{name} has no healthcheck"
         for dep, cond in (s.get("depends_on") or {}).items():
-            assert cond == {"condition": "service_healthy"}, f"{name} -> {dep}: {cond}"
+            # the one-shot credentials service has no health: it must have completed
+            want = "service_completed_successfully" if dep == "credentials" \
+                else "service_healthy"
+            assert cond == {"condition": want}, f"{name} -> {dep}: {cond}"
     assert "/api/health" in " ".join(svc["backend"]["healthcheck"]["test"])
     for name in ("backend", "worker-virtual"):
         assert any(str(v).endswith(":/app/data") for v in svc[name]["volumes"]), name
