@@ -28,9 +28,11 @@ from backend.cycles_store import CycleStore
 from backend.db import Database
 from backend.deps import RateLimiter, Services
 from backend.fleet import Fleet
+from backend.http_guard import OriginCheck, SecurityHeaders, redact_server_logs
 from backend.limits import BodyLimit
 from backend.link import BenchLink
 from backend.live import LiveHub
+from backend.login_guard import LoginGuard
 from backend.repos import Repo
 from backend.routers import (
     auth,
@@ -102,6 +104,7 @@ def create_app(settings: Settings, link: BenchLink | None = None,
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        redact_server_logs()  # after uvicorn configured its loggers
         db = Database(settings.database_path)
         db.migrate()
         repo = Repo(db)
@@ -130,7 +133,7 @@ def create_app(settings: Settings, link: BenchLink | None = None,
                        copies=copies,
                        cycles=CycleStore(settings.cycles_dir, settings.uploads_dir),
                        limiter=RateLimiter(settings.command_rate_per_s, settings.command_burst),
-                       bridge=bridge)
+                       bridge=bridge, login=LoginGuard(settings))
         svc.first_login_url = bootstrap_first_user(repo, settings)
         if on_first_login is not None:
             if svc.first_login_url:
@@ -177,6 +180,8 @@ def create_app(settings: Settings, link: BenchLink | None = None,
 
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes,
                        upload_bytes=settings.max_upload_bytes, upload_paths=("/api/cycles",))
+    app.add_middleware(OriginCheck, settings=settings)
+    app.add_middleware(SecurityHeaders)
     for module in (health, auth, benches, params, cycles, vehicles, runs, runspec, live, ui):
         app.include_router(module.router)
     # The operator console (plain static files, no build step) at /, after the API routes.

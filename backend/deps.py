@@ -18,6 +18,7 @@ from backend.cycles_store import CycleStore
 from backend.fleet import Fleet
 from backend.link import BenchLink
 from backend.live import LiveHub
+from backend.login_guard import LoginGuard
 from backend.repos import Repo, Role, User
 from backend.run_copies import RunCopies
 from backend.security import LinkSigner, hash_token
@@ -60,6 +61,7 @@ class Services:
     cycles: CycleStore
     limiter: RateLimiter
     bridge: Any  # backend.rerun_bridge.RerunBridge | None (import kept lazy: rerun is heavy)
+    login: LoginGuard
     first_login_url: str | None = None
     # Signs the links the Rerun viewer opens without the session (replay files).
     links: LinkSigner = field(default_factory=LinkSigner)
@@ -71,6 +73,11 @@ def services(request: Request) -> Services:
 
 
 ServicesDep = Annotated[Services, Depends(services)]
+
+
+def request_token(request: Request) -> str | None:
+    """The session token the request carries (header or cookie)."""
+    return _token_from(request.headers, request.cookies, {})
 
 
 def _token_from(headers: Any, cookies: Any, query: Any) -> str | None:
@@ -95,7 +102,7 @@ def _resolve(svc: Services, token: str | None) -> User | None:
 
 
 def current_user(request: Request, svc: ServicesDep) -> User:
-    user = _resolve(svc, _token_from(request.headers, request.cookies, {}))
+    user = _resolve(svc, request_token(request))
     if user is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "not logged in",
                             headers={"WWW-Authenticate": "Bearer"})

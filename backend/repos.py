@@ -208,9 +208,12 @@ class Repo:
             else:
                 tx.execute("UPDATE users SET disabled_at = NULL WHERE id = ?", (user_id,))
 
-    def end_sessions(self, user_id: int) -> None:
-        """Log the user out everywhere (sessions and unused one-time links)."""
-        self.db.connect().execute("DELETE FROM sessions WHERE user_id = ?", (user_id,))
+    def end_sessions(self, user_id: int, keep: str | None = None) -> int:
+        """Log the user out everywhere (sessions and unused one-time links) but the session
+        whose token hash is ``keep``; returns how many sessions ended."""
+        cur = self.db.connect().execute(
+            "DELETE FROM sessions WHERE user_id = ? AND token_hash IS NOT ?", (user_id, keep))
+        return int(cur.rowcount)
 
     def first_login_pending(self) -> bool:
         """No enabled admin has a password yet and an admin's one-time link is still unused:

@@ -45,6 +45,8 @@ class Me(BaseModel):
 
 class PasswordIn(Strict):
     new_password: str = Field(min_length=8, max_length=256)
+    # Required when the account has a password (not after a one-time link).
+    current_password: str | None = Field(default=None, min_length=1, max_length=256)
 
 
 class UserIn(Strict):

@@ -59,6 +59,24 @@ class Settings(BaseSettings):
     command_rate_per_s: float = Field(default=5.0, gt=0)
     command_burst: int = Field(default=10, gt=0)
     live_rate_hz: float = Field(default=20.0, gt=0, le=100)
+    # HTTP hardening (backend/login_guard.py, backend/http_guard.py). Failed logins: each
+    # account may fail `login_account_burst` times, each client address
+    # `login_client_burst` times, then one more attempt per `login_refill_s` (429 with
+    # Retry-After before the password is checked). At most `login_hash_concurrency` argon2
+    # hashes (64 MiB each) run at once; a login waits `login_hash_wait_s` for a slot, then
+    # 503 with Retry-After.
+    login_account_burst: int = Field(default=5, ge=1)
+    login_client_burst: int = Field(default=20, ge=1)
+    login_refill_s: float = Field(default=30.0, gt=0)
+    login_hash_concurrency: int = Field(default=2, ge=1)
+    login_hash_wait_s: float = Field(default=5.0, ge=0)
+    # Mark the session cookie Secure (sent over HTTPS only): set it when a TLS proxy fronts
+    # the backend.
+    cookie_secure: bool = False
+    # Host names (Host header) and origins (Origin header) state-changing requests and the
+    # WebSocket may come from; empty: the backend's own host and loopback names only.
+    allowed_hosts: list[str] = Field(default_factory=list)
+    allowed_origins: list[str] = Field(default_factory=list)
     # Set by the launcher for each start and echoed by /api/health (not a secret).
     boot_id: str = ""
     # Set by the launcher: hand the first-login link to it (one stdout line, see

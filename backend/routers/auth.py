@@ -2,15 +2,23 @@
 (admin): list, add, change role, disable / re-enable, reset a password.
 
 Rules: a disabled user's sessions and links end at once and they cannot log in; an admin
-cannot disable, demote or reset themselves through these routes, and the last enabled admin
-stays one (409 naming the problem); a reset ends the user's sessions.
+cannot disable, demote, reset or log out themselves through these routes, and the last enabled
+admin stays one (409 naming the problem); a reset ends the user's sessions. Changing one's own
+password needs the current one (unless the account has none: a one-time link) and ends the
+user's other sessions. Failed logins and wrong current passwords are throttled per account
+and per client address (429 with Retry-After), and password hashing runs a bounded number at
+a time (503 with Retry-After when the queue is full): `backend/login_guard.py`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 from fastapi import APIRouter, HTTPException, Request, Response, status
 
-from backend.deps import COOKIE, Admin, ServicesDep, UserDep
+from backend.deps import COOKIE, Admin, ServicesDep, UserDep, request_token
+from backend.login_guard import HashBusy
 from backend.repos import LastAdminError, User
 from backend.schemas import (
     FirstLogin,
@@ -32,6 +40,7 @@ from backend.security import (
     hash_token,
     issue_one_time_link,
     new_session,
+    verify_password,
 )
 
 router = APIRouter(prefix="/api/auth", tags=["auth"])
@@ -40,15 +49,51 @@ router = APIRouter(prefix="/api/auth", tags=["auth"])
 def _issue(svc: ServicesDep, user: User, response: Response) -> LoginOut:
     token = new_session(svc.repo, user, svc.settings)
     response.set_cookie(COOKIE, token, httponly=True, samesite="strict",
+                        secure=svc.settings.cookie_secure,
                         max_age=int(svc.settings.session_ttl_s))
     return LoginOut(token=token, username=user.username, role=user.role)
 
 
-@router.post("/login", response_model=LoginOut)
-def login(body: LoginIn, svc: ServicesDep, response: Response) -> LoginOut:
-    user = authenticate(svc.repo, body.username, body.password)
+def _client(request: Request) -> str:
+    return request.client.host if request.client else "unknown"
+
+
+def _throttle(svc: ServicesDep, account: str, client: str) -> None:
+    wait = svc.login.retry_after_s(account, client)
+    if wait:
+        raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS,
+                            f"too many failed logins for {account!r} or from {client}: try "
+                            f"again in {wait} s", headers={"Retry-After": str(wait)})
+
+
+@contextmanager
+def _hashing(svc: ServicesDep) -> Iterator[None]:
+    """One of the few password-hashing slots, or 503."""
+    try:
+        with svc.login.hashing.slot():
+            yield
+    except HashBusy as exc:
+        raise HTTPException(status.HTTP_503_SERVICE_UNAVAILABLE, f"{exc}: try again",
+                            headers={"Retry-After": "1"}) from None
+
+
+def _hash(svc: ServicesDep, password: str) -> str:
+    with _hashing(svc):
+        return hash_password(password)
+
+
+@router.post("/login", response_model=LoginOut, responses={
+    429: {"description": "too many failed logins for the account or from the client"},
+    503: {"description": "too many password checks queued"}})
+def login(body: LoginIn, request: Request, svc: ServicesDep, response: Response) -> LoginOut:
+    client = _client(request)
+    _throttle(svc, body.username, client)
+    with _hashing(svc):
+        user = authenticate(svc.repo, body.username, body.password)
     if user is None:
+        svc.login.failed(body.username, client)
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "wrong username or password")
+    svc.login.succeeded(body.username)
     if user.disabled:
         raise HTTPException(status.HTTP_403_FORBIDDEN,
                             f"account {user.username!r} is disabled: ask an admin to enable it")
@@ -83,9 +128,23 @@ def me(user: UserDep) -> Me:
 
 
 @router.post("/password", response_model=Message)
-def set_password(body: PasswordIn, user: UserDep, svc: ServicesDep) -> Message:
-    svc.repo.set_password(user.id, hash_password(body.new_password))
-    return Message(message="password set")
+def set_password(body: PasswordIn, request: Request, user: UserDep, svc: ServicesDep) -> Message:
+    """Needs ``current_password`` when the account has one; ends the user's other sessions."""
+    if user.password_hash is not None:
+        if body.current_password is None:
+            raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY,
+                                "current_password: give your current password to set a new one")
+        client = _client(request)
+        _throttle(svc, user.username, client)
+        with _hashing(svc):
+            right = verify_password(user.password_hash, body.current_password)
+        if not right:
+            svc.login.failed(user.username, client)
+            raise HTTPException(status.HTTP_403_FORBIDDEN, "current_password is wrong")
+    svc.repo.set_password(user.id, _hash(svc, body.new_password))
+    token = request_token(request)
+    ended = svc.repo.end_sessions(user.id, keep=hash_token(token) if token else None)
+    return Message(message=f"password set; {ended} other session(s) ended")
 
 
 @router.get("/first-login", response_model=FirstLogin)
@@ -127,7 +186,7 @@ def list_users(_: Admin, svc: ServicesDep) -> list[UserOut]:
 def add_user(body: UserIn, _: Admin, svc: ServicesDep) -> UserOut:
     if svc.repo.user_by_name(body.username) is not None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"user {body.username!r} exists")
-    return _out(svc.repo.add_user(body.username, body.role, hash_password(body.password)))
+    return _out(svc.repo.add_user(body.username, body.role, _hash(svc, body.password)))
 
 
 @router.patch("/users/{username}", response_model=UserOut)
@@ -172,7 +231,7 @@ def reset_password(username: str, request: Request, admin: Admin, svc: ServicesD
                             "link would not work")
     svc.repo.end_sessions(user.id)
     if new_password is not None:
-        svc.repo.set_password(user.id, hash_password(new_password))
+        svc.repo.set_password(user.id, _hash(svc, new_password))
         return PasswordResetOut(username=username,
                                 message=f"password of {username!r} set; sessions ended")
     svc.repo.set_password(user.id, None)
@@ -181,3 +240,13 @@ def reset_password(username: str, request: Request, admin: Admin, svc: ServicesD
                             message=f"password of {username!r} removed, sessions ended: "
                                     "the link lets them set a new one (once, within "
                                     f"{ONE_TIME_TTL_S / 3600:g} h)")
+
+
+@router.delete("/users/{username}/sessions", response_model=Message)
+def end_user_sessions(username: str, admin: Admin, svc: ServicesDep) -> Message:
+    """Log the user out everywhere (sessions and unused one-time links); the account stays
+    enabled and its password unchanged."""
+    user = _target(svc, username)
+    _not_self(admin, user, "end the sessions of")
+    ended = svc.repo.end_sessions(user.id)
+    return Message(message=f"{ended} session(s) of {username!r} ended")

@@ -185,7 +185,8 @@ def test_last_admin_over_http_with_auth_disabled(tmp_path: Any) -> None:
     from tests.helpers import free_port
 
     settings = make_settings(tmp_path, free_port(), host="127.0.0.1", auth_disabled=True)
-    with TestClient(create_app(settings)) as c:
+    # with auth disabled, state changes must name a loopback Host
+    with TestClient(create_app(settings), base_url="http://127.0.0.1") as c:
         r = c.patch("/api/auth/users/admin", json={"role": "operator"})
         assert r.status_code == 409, r.text
         assert "'admin'" in r.json()["detail"] and "last enabled admin" in r.json()["detail"]

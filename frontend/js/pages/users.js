@@ -1,9 +1,9 @@
 // Users (admins only): the accounts with role and state; add a user, change a role, disable
-// or re-enable an account, reset a password (to one the admin types, or a one-time link the
-// user opens to set their own). The backend enforces the rules (no self-demotion or -disable,
+// or re-enable an account, end a user's sessions (log them out everywhere), reset a password
+// (to one the admin types, or a one-time link the user opens to set their own). The backend enforces the rules (no self-demotion or -disable,
 // the last enabled admin stays); the page disables what it already knows is refused.
 
-import { get, patch, post } from "../api.js";
+import { del, get, patch, post } from "../api.js";
 import { field, fmtTime, h, toast } from "../ui.js";
 
 const ROLES = ["viewer", "operator", "admin"];
@@ -64,13 +64,18 @@ export async function render(root, ctx) {
     toggle.setAttribute("aria-label", `${toggle.textContent} ${u.username}`);
     const reset = h("button", { type: "button", disabled: self, "aria-label": `Reset password of ${u.username}`,
       onclick: () => showReset(u) }, "Reset password");
+    const logout = h("button", { type: "button", disabled: self, "aria-label": `End the sessions of ${u.username}`,
+      onclick: async () => {
+        try { say((await del(`/api/auth/users/${encodeURIComponent(u.username)}/sessions`)).message, "ok"); }
+        catch (e) { say(`${u.username}: ${e.message}`, "error"); }
+      } }, "End sessions");
     return h("tr", { "data-user": u.username, class: u.disabled ? "disabled-user" : "" },
       h("th", { scope: "row" }, u.username, self ? h("span", { class: "tag" }, "you") : null),
       h("td", {}, roleSel),
       h("td", { class: "user-state" }, u.disabled ? h("span", { class: "tag off" }, "disabled") : "active"),
       h("td", {}, u.password_set ? "set" : h("span", { class: "hint" }, "not set (waits for a one-time link)")),
       h("td", {}, fmtTime(u.created_at)),
-      h("td", {}, h("div", { class: "row-actions" }, toggle, reset), h("small", { class: "why" }, why || "")));
+      h("td", {}, h("div", { class: "row-actions" }, toggle, logout, reset), h("small", { class: "why" }, why || "")));
   }
 
   function showReset(u) {
