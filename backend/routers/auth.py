@@ -132,7 +132,7 @@ def set_password(body: PasswordIn, request: Request, user: UserDep, svc: Service
     """Needs ``current_password`` when the account has one; ends the user's other sessions."""
     if user.password_hash is not None:
         if body.current_password is None:
-            raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY,
+            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
                                 "current_password: give your current password to set a new one")
         client = _client(request)
         _throttle(svc, user.username, client)
