@@ -13,12 +13,13 @@ import io
 import math
 import shutil
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request, status
-from fastapi.responses import FileResponse, Response
+from fastapi.responses import FileResponse, Response, StreamingResponse
 from pydantic import BaseModel
 
 from backend.deps import Operator, Services, ServicesDep, Viewer, checked_name, current_user
@@ -52,6 +53,10 @@ DECIMATION = ("per bucket of 1/rate_hz s of model time: mean, min and max of the
               "samples, stamped with the bucket's first sample; null: NaN in the bucket")
 # Decimated CSV: buckets x channels at most (~160 MB of means); the full-rate export has all
 MAX_CSV_VALUES = 20_000_000
+# Samples read at once for the full-rate CSV (asammdf's chunk size); rows of the decimated
+# CSV formatted at once.
+CSV_CHUNK_BYTES = 16 << 20
+CSV_CHUNK_ROWS = 20_000
 REPLAY_LINK_TTL_S = 15 * 60.0  # long enough to open and reload the viewer a few times
 
 
@@ -145,17 +150,29 @@ def write_csv(mdf_path: Path, out: Path) -> None:
     The first column is `time_s [s]`, the MDF4 master (row index x dt_s); the model's own
     `time_s` channel is left out: a row is recorded at every model step, so it holds the same
     values (before, the file started with `time_s,time_s`). State channels (hev_mode, ...) are
-    written as their numbers, not the MDF4's value-to-text names."""
+    written as their numbers, not the MDF4's value-to-text names. The rows are read and
+    written `CSV_CHUNK_BYTES` of samples at a time, so memory stays bounded whatever the
+    recording's length (benchmarks/backend_csv_export_memory.py)."""
     from asammdf import MDF  # heavy import, only when exporting
 
-    with MDF(mdf_path) as mdf:
-        units = {ch.name: ch.unit for group in mdf.groups for ch in group.channels}
-        frame = mdf.to_dataframe(time_as_date=False, raw=True)
-    frame = frame.drop(columns=[c for c in frame.columns if c == TIME_COLUMN])
-    frame.columns = [f"{c} [{units[c]}]" if units.get(c) else str(c) for c in frame.columns]
     tmp = out.with_suffix(".csv.part")
-    frame.to_csv(tmp, index_label=f"{TIME_COLUMN} [s]", float_format=CSV_FLOAT_FORMAT)
+    with MDF(mdf_path) as mdf, open(tmp, "w", newline="") as f:
+        units = {ch.name: ch.unit for group in mdf.groups for ch in group.channels}
+        for i, frame in enumerate(mdf.iter_to_dataframe(time_as_date=False, raw=True,
+                                                        chunk_ram_size=CSV_CHUNK_BYTES)):
+            frame = frame.drop(columns=[c for c in frame.columns if c == TIME_COLUMN])
+            frame.columns = [f"{c} [{units[c]}]" if units.get(c) else str(c)
+                             for c in frame.columns]
+            frame.to_csv(f, header=i == 0, index_label=f"{TIME_COLUMN} [s]",
+                         float_format=CSV_FLOAT_FORMAT)
     tmp.replace(out)
+
+
+def _current_export(out: Path, recording: Path) -> bool:
+    if not out.is_file() or out.stat().st_mtime < recording.stat().st_mtime:
+        return False
+    with open(out, "rb") as f:
+        return f.read(len(CSV_FIRST)) == CSV_FIRST  # else an older format
 
 
 def _recorded(svc: Services, run_id: str) -> Path:
@@ -222,11 +239,18 @@ def _decimated_csv(run_id: str, path: Path, rate_hz: float) -> Response:
     units = d.info.channels
     frame = pd.DataFrame({f"{n} [{units[n]}]" if units.get(n) else n: d.stats["mean"][n]
                           for n in d.channels}, index=pd.Index(d.time_s))
-    buf = io.StringIO()
-    frame.to_csv(buf, index_label=f"{TIME_COLUMN} [s]", float_format=CSV_FLOAT_FORMAT)
+
+    def text() -> Iterator[str]:
+        for start in range(0, max(len(frame), 1), CSV_CHUNK_ROWS):
+            buf = io.StringIO()
+            frame.iloc[start:start + CSV_CHUNK_ROWS].to_csv(
+                buf, header=start == 0, index_label=f"{TIME_COLUMN} [s]",
+                float_format=CSV_FLOAT_FORMAT)
+            yield buf.getvalue()
+
     name = f"{run_id}-{rate_hz:g}hz.csv"
-    return Response(buf.getvalue(), media_type="text/csv",
-                    headers={"Content-Disposition": f'attachment; filename="{name}"'})
+    return StreamingResponse(text(), media_type="text/csv",
+                             headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
 
 @router.get("/{run_id}/export.csv", response_class=FileResponse,
@@ -240,8 +264,7 @@ def export_csv(run_id: str, _: Viewer, svc: ServicesDep,
         return _decimated_csv(run_id, path, rate_hz)
     out = path.with_name("export.csv")
     with _export_lock:
-        if (not out.is_file() or out.stat().st_mtime < path.stat().st_mtime
-                or not out.read_bytes()[:len(CSV_FIRST)] == CSV_FIRST):  # an older format
+        if not _current_export(out, path):
             write_csv(path, out)
     return FileResponse(out, media_type="text/csv", filename=f"{run_id}.csv")
 
