@@ -39,6 +39,7 @@ import rerun.blueprint as rrb
 
 from backend.procs import die_with_parent
 from backend.settings import Settings
+from realtime_worker.contract.ids import RUN_ID_RE
 
 log = logging.getLogger(__name__)
 
@@ -379,6 +380,10 @@ class RerunBridge:
         if current is not None and current.run_id == run_id:
             return current
         if run_id in self._closed:
+            return None
+        if RUN_ID_RE.fullmatch(run_id) is None:  # it names the .rrd file and its folder
+            log.warning("live data for the invalid run id %r ignored", run_id[:80])
+            self._closed.add(run_id)
             return None
         if current is not None:
             self._send(current, final=True)

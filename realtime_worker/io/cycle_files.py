@@ -8,7 +8,9 @@ User file format (one header line, then one row per time point; units at the edg
     time_s,speed_kmh[,grade_pct]        (``grade_percent`` is accepted for ``grade_pct``)
 
 Rules (every violation is reported with its 1-based line number; all problems up to
-``MAX_ERRORS`` are collected, then ``CycleFileError`` is raised with the list):
+``MAX_ERRORS`` are collected, then ``CycleFileError`` is raised with the list; the messages
+quote the offending header or cell only for CSV text, never for a file read by path, which
+may be any file of the machine):
 - blank lines and lines starting with ``#`` are ignored (comments);
 - the header names exactly the columns above, in any order, no duplicates, no others;
 - every value is a finite number; speed >= 0; |grade| <= ``MAX_GRADE_PCT``;
@@ -40,6 +42,7 @@ IDLE_SPEED_KMH = 0.0  # a sample counts as idle when its speed is exactly 0 (cyc
 CYCLES_DIR = Path(__file__).resolve().parents[2] / "cycles"
 
 _REQUIRED = ("time_s", "speed_kmh")
+TEXT_SOURCE = "<text>"  # the source label of CSV given as text
 _GRADE_NAMES = ("grade_pct", "grade_percent")
 
 
@@ -71,7 +74,7 @@ def _read_source(path_or_text: str | Path) -> tuple[str, str, str]:
         except UnicodeDecodeError as exc:
             raise CycleFileError(str(path), [(0, f"not UTF-8 text ({exc.reason})")]) from None
         return text, str(path), path.stem
-    return path_or_text.lstrip("\ufeff"), "<text>", "user_cycle"
+    return path_or_text.lstrip("\ufeff"), TEXT_SOURCE, "user_cycle"
 
 
 def load_cycle_csv(path_or_text: str | Path, name: str | None = None) -> Cycle:
@@ -92,9 +95,14 @@ def load_cycle_csv(path_or_text: str | Path, name: str | None = None) -> Cycle:
     if not rows:
         raise CycleFileError(source, [(1, "file is empty (expected header time_s,speed_kmh)")])
 
+    quoted = source == TEXT_SOURCE  # else a file named by path: quote none of it
+
+    def shown(cell: str) -> str:
+        return repr(cell.strip()) if quoted else "the value"
+
     header_line, header = rows[0]
     cols = [c.strip().lower() for c in header]
-    col_err = _check_header(cols)
+    col_err = _check_header(cols, quoted)
     if col_err:
         raise CycleFileError(source, [(header_line, col_err)])
     i_t = cols.index("time_s")
@@ -125,11 +133,11 @@ def load_cycle_csv(path_or_text: str | Path, name: str | None = None) -> Cycle:
             try:
                 x = float(cell)
             except ValueError:
-                full = err(line, f"{col}: {cell.strip()!r} is not a number")
+                full = err(line, f"{col}: {shown(cell)} is not a number")
                 bad = True
                 break
             if not math.isfinite(x):
-                full = err(line, f"{col}: {cell.strip()!r} is not a finite number")
+                full = err(line, f"{col}: {shown(cell)} is not a finite number")
                 bad = True
                 break
             vals.append(x)
@@ -184,23 +192,24 @@ def load_cycle_csv(path_or_text: str | Path, name: str | None = None) -> Cycle:
         raise CycleFileError(source, [(0, str(exc))]) from exc
 
 
-def _check_header(cols: list[str]) -> str | None:
-    found = ",".join(cols)
+def _check_header(cols: list[str], quoted: bool) -> str | None:
+    """The header's problem; `quoted`: the message may quote the header's own names."""
+    found = f" {','.join(cols)!r}" if quoted else ""
     missing = [c for c in _REQUIRED if c not in cols]
     if missing:
         return (
-            f"missing column(s) {', '.join(missing)} in header {found!r}; "
+            f"missing column(s) {', '.join(missing)} in header{found}; "
             "expected time_s,speed_kmh with optional grade_pct"
         )
     dup = sorted({c for c in cols if cols.count(c) > 1})
     if dup:
-        return f"duplicate column(s) {', '.join(dup)} in header {found!r}"
+        named = ", ".join(d for d in dup if quoted or d in _REQUIRED + _GRADE_NAMES)
+        return f"duplicate column(s) {named or '(not shown)'} in header{found}"
     unknown = [c for c in cols if c not in _REQUIRED and c not in _GRADE_NAMES]
     if unknown:
-        return (
-            f"unknown column(s) {', '.join(unknown)} in header {found!r}; allowed: "
-            "time_s, speed_kmh, grade_pct (or grade_percent)"
-        )
+        named = f"unknown column(s) {', '.join(unknown)}" if quoted else \
+            f"{len(unknown)} unknown column(s)"
+        return f"{named} in header{found}; allowed: time_s, speed_kmh, grade_pct (or grade_percent)"
     if all(g in cols for g in _GRADE_NAMES):
         return "give the grade once: grade_pct or grade_percent, not both"
     return None

@@ -94,15 +94,24 @@ class FmuMapping(BaseModel):
 
 
 def load_mapping(path: Path) -> FmuMapping:
-    """Read and validate a mapping YAML; errors name the file and the problem."""
+    """Read and validate a mapping YAML; errors name the file, the place and the problem,
+    never the file's content (the path may name any file of the worker's machine)."""
     try:
         doc = yaml_unique.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f"FMU mapping {path}: cannot read: {exc}") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        raise ValueError(f"FMU mapping {path}: cannot read: {why}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ValueError(f"FMU mapping {path} is not valid YAML{where}: "
+                         f"{getattr(exc, 'problem', None) or 'syntax error'}") from None
     try:
         return FmuMapping.model_validate(doc)
     except ValidationError as exc:
-        raise ValueError(f"FMU mapping {path} is invalid:\n{exc}") from exc
+        problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'document'}: {e['msg']}"
+                             for e in exc.errors(include_input=False, include_url=False))
+        raise ValueError(f"FMU mapping {path} is invalid: {problems}") from None
 
 
 @dataclass(frozen=True, slots=True)
