@@ -28,6 +28,7 @@ from backend.cycles_store import CycleStore
 from backend.db import Database
 from backend.deps import RateLimiter, Services
 from backend.fleet import Fleet
+from backend.fmu_store import FmuStore
 from backend.limits import BodyLimit
 from backend.link import BenchLink
 from backend.live import LiveHub
@@ -36,6 +37,7 @@ from backend.routers import (
     auth,
     benches,
     cycles,
+    fmus,
     health,
     live,
     params,
@@ -47,6 +49,7 @@ from backend.routers import (
 from backend.run_copies import RunCopies
 from backend.security import FIRST_USER, bootstrap_first_user, first_login_message
 from backend.settings import Settings, check_bind
+from realtime_worker import contract as c
 
 log = logging.getLogger("hevbench.backend")
 FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend"
@@ -129,6 +132,7 @@ def create_app(settings: Settings, link: BenchLink | None = None,
         svc = Services(settings=settings, repo=repo, link=the_link, fleet=fleet, hub=hub,
                        copies=copies,
                        cycles=CycleStore(settings.cycles_dir, settings.uploads_dir),
+                       fmus=FmuStore(settings.fmus_dir, settings.fmu_platform),
                        limiter=RateLimiter(settings.command_rate_per_s, settings.command_burst),
                        bridge=bridge)
         svc.first_login_url = bootstrap_first_user(repo, settings)
@@ -176,8 +180,11 @@ def create_app(settings: Settings, link: BenchLink | None = None,
                             content={"detail": json_safe(jsonable_encoder(exc.errors()))})
 
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes,
-                       upload_bytes=settings.max_upload_bytes, upload_paths=("/api/cycles",))
-    for module in (health, auth, benches, params, cycles, vehicles, runs, runspec, live, ui):
+                       uploads={"/api/cycles": settings.max_upload_bytes,
+                                # the FMU and its mapping YAML
+                                "/api/fmus": settings.fmu_max_bytes + c.MAX_FMU_MAPPING_BYTES})
+    for module in (health, auth, benches, params, cycles, fmus, vehicles, runs, runspec, live,
+                   ui):
         app.include_router(module.router)
     # The operator console (plain static files, no build step) at /, after the API routes.
     if FRONTEND_DIR.is_dir():

@@ -141,6 +141,25 @@ MIGRATIONS: tuple[str, ...] = (
     ALTER TABLE runs DROP COLUMN fmu_path;
     ALTER TABLE runs DROP COLUMN fmu_mapping_path;
     """,
+    # 9: the FMU store (backend/fmu_store.py): an FMU by the sha256 of its file, with the
+    # mapping YAML it runs with; a run names one by its sha256 (RunSpec.fmu). Paths on the
+    # worker's machine are no longer part of a run: earlier runs keep ice_model fmu without them
+    """
+    CREATE TABLE fmus (
+        sha256 TEXT PRIMARY KEY,
+        name TEXT NOT NULL,
+        size INTEGER NOT NULL,
+        fmi_version TEXT NOT NULL,
+        model_name TEXT NOT NULL,
+        platforms_json TEXT NOT NULL,
+        mapping_yaml TEXT NOT NULL,
+        uploaded_by TEXT NOT NULL,
+        created_at REAL NOT NULL
+    );
+    UPDATE runs SET spec_json = json_remove(spec_json, '$.fmu_path', '$.fmu_mapping_path')
+        WHERE json_type(spec_json, '$.fmu_path') IS NOT NULL
+           OR json_type(spec_json, '$.fmu_mapping_path') IS NOT NULL;
+    """,
 )
 
 

@@ -16,6 +16,7 @@ from fastapi import Depends, HTTPException, Request, WebSocket, status
 
 from backend.cycles_store import CycleStore
 from backend.fleet import Fleet
+from backend.fmu_store import FmuStore
 from backend.link import BenchLink
 from backend.live import LiveHub
 from backend.repos import Repo, Role, User
@@ -58,6 +59,7 @@ class Services:
     hub: LiveHub
     copies: RunCopies
     cycles: CycleStore
+    fmus: FmuStore
     limiter: RateLimiter
     bridge: Any  # backend.rerun_bridge.RerunBridge | None (import kept lazy: rerun is heavy)
     first_login_url: str | None = None

@@ -6,6 +6,7 @@ Boundary: pure ASGI, no app knowledge except which paths carry uploads.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -16,19 +17,18 @@ class BodyTooLarge(Exception):
 
 
 class BodyLimit:
-    def __init__(self, app: ASGIApp, max_bytes: int, upload_bytes: int,
-                 upload_paths: tuple[str, ...]) -> None:
+    def __init__(self, app: ASGIApp, max_bytes: int, uploads: Mapping[str, int]) -> None:
+        """``uploads``: path -> the largest file it takes (its limit instead of max_bytes)."""
         self.app = app
         self.max_bytes = max_bytes
         # Multipart framing around the file costs a few hundred bytes.
-        self.upload_bytes = upload_bytes + 16 * 1024
-        self.upload_paths = upload_paths
+        self.uploads = {path: n + 16 * 1024 for path, n in uploads.items()}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        limit = self.upload_bytes if scope["path"] in self.upload_paths else self.max_bytes
+        limit = self.uploads.get(scope["path"], self.max_bytes)
         headers = dict(scope.get("headers") or [])
         declared = headers.get(b"content-length")
         if declared is not None and declared.isdigit() and int(declared) > limit:

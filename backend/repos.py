@@ -407,6 +407,27 @@ class Repo:
     def delete_upload(self, name: str) -> None:
         self.db.connect().execute("DELETE FROM uploads WHERE name = ?", (name,))
 
+    # stored FMUs (backend/fmu_store.py) ------------------------------------------------------
+    def add_fmu(self, sha256: str, name: str, size: int, fmi_version: str, model_name: str,
+                platforms: list[str], mapping_yaml: str, uploaded_by: str) -> None:
+        self.db.connect().execute(
+            "INSERT INTO fmus (sha256, name, size, fmi_version, model_name, platforms_json, "
+            "mapping_yaml, uploaded_by, created_at) VALUES (?,?,?,?,?,?,?,?,?)",
+            (sha256, name, size, fmi_version, model_name, json.dumps(platforms), mapping_yaml,
+             uploaded_by, time.time()))
+
+    def fmus(self) -> list[dict[str, Any]]:
+        rows = self.db.connect().execute("SELECT * FROM fmus ORDER BY name, sha256").fetchall()
+        return [_fmu(r) for r in rows]
+
+    def fmu(self, sha256: str) -> dict[str, Any] | None:
+        row = self.db.connect().execute("SELECT * FROM fmus WHERE sha256 = ?",
+                                        (sha256,)).fetchone()
+        return None if row is None else _fmu(row)
+
+    def delete_fmu(self, sha256: str) -> None:
+        self.db.connect().execute("DELETE FROM fmus WHERE sha256 = ?", (sha256,))
+
     # bench locks ----------------------------------------------------------------------------
     def locks(self) -> list[dict[str, Any]]:
         rows = self.db.connect().execute(
@@ -421,3 +442,9 @@ class Repo:
 
     def delete_lock(self, bench: str) -> None:
         self.db.connect().execute("DELETE FROM bench_locks WHERE bench = ?", (bench,))
+
+
+def _fmu(r: Any) -> dict[str, Any]:
+    item = dict(r)
+    item["platforms"] = json.loads(item.pop("platforms_json"))
+    return item

@@ -291,3 +291,17 @@ class TracesOut(BaseModel):
     duration_s: float = Field(description="model time the recording covers")
     time_s: list[float] = Field(description="model time of each bucket's first sample")
     channels: dict[str, TraceOut]
+
+
+class FmuOut(BaseModel):
+    """A stored FMU (backend/fmu_store.py); a run names it by ``sha256`` (RunSpec.fmu)."""
+
+    sha256: str
+    name: str
+    size: int  # bytes
+    fmi_version: str
+    model_name: str
+    platforms: list[str]
+    mapping_yaml: str
+    uploaded_by: str
+    created_at: float  # Unix time

@@ -12,6 +12,8 @@ from pathlib import Path
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from realtime_worker.contract.rpc import MAX_FMU_BYTES
+
 
 class BindRefused(RuntimeError):
     """The configured host would expose the backend without authentication."""
@@ -56,6 +58,11 @@ class Settings(BaseSettings):
     # Limits
     max_body_bytes: int = Field(default=256 * 1024, gt=0)
     max_upload_bytes: int = Field(default=2 * 1024 * 1024, gt=0)
+    # FMUs an admin uploads (backend/fmu_store.py): size limit (at most what a start request
+    # carries, realtime_worker.contract.MAX_FMU_BYTES) and the workers' platform, for which
+    # an FMU must hold a binary (fmpy's platform names: linux64, win64, darwin64, ...)
+    fmu_max_bytes: int = Field(default=MAX_FMU_BYTES, gt=0, le=MAX_FMU_BYTES)
+    fmu_platform: str = Field(default="linux64", pattern=r"^[a-z0-9_-]{1,32}$")
     command_rate_per_s: float = Field(default=5.0, gt=0)
     command_burst: int = Field(default=10, gt=0)
     live_rate_hz: float = Field(default=20.0, gt=0, le=100)
@@ -73,6 +80,10 @@ class Settings(BaseSettings):
     @property
     def uploads_dir(self) -> Path:
         return self.data_dir / "cycles"
+
+    @property
+    def fmus_dir(self) -> Path:
+        return self.data_dir / "fmus"
 
     @property
     def rerun_grpc_url(self) -> str:

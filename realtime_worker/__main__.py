@@ -1,7 +1,8 @@
 """Command line: ``python -m realtime_worker simulate ...`` (offline) and ``serve`` (real time).
 
 The ``simulate`` flags that say what runs are made from the RunSpec's fields, one flag per
-field (``--ice-model``, ``--fmu-path``, ...), with the field's type, choices and help.
+field (``--ice-model``, ``--hot-start``, ...), with the field's type, choices and help. An FMU
+is the user's own file here (``--fmu-path`` with ``--fmu-mapping-path``), not a stored one.
 """
 
 from __future__ import annotations
@@ -21,9 +22,11 @@ from realtime_worker.io.map_files import MapFileError
 from realtime_worker.io.vehicle_files import VehicleConfigError
 from realtime_worker.model.cycles import CycleError
 from realtime_worker.runtime.serve import add_parser as add_serve_parser
+from realtime_worker.setup.build import RunFmu
 
-# RunSpec fields the offline runner has no use for: it simulates the ICE, as fast as it goes
-NOT_OFFLINE = ("ice_source", "pace", "speed_factor")
+# RunSpec fields the offline runner has no use for: it simulates the ICE, as fast as it goes,
+# with an FMU from a file (a stored FMU is the backend's: ``fmu`` names it by its sha256)
+NOT_OFFLINE = ("ice_source", "pace", "speed_factor", "fmu")
 
 
 def _flag(name: str) -> str:
@@ -102,10 +105,20 @@ def spec_from_args(args: argparse.Namespace) -> tuple[RunSpec, Path | None, Path
         raise ValueError(text) from None
 
 
+def _run_fmu(args: argparse.Namespace) -> RunFmu | None:
+    """The FMU file and mapping YAML given (both or neither), as files of this machine."""
+    if args.fmu_path is None and args.fmu_mapping_path is None:
+        return None
+    if args.fmu_path is None or args.fmu_mapping_path is None:
+        raise ValueError("--fmu-path and --fmu-mapping-path go together")
+    return RunFmu(Path(args.fmu_path).resolve(), mapping_path=Path(args.fmu_mapping_path))
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from realtime_worker.offline.simulate import format_summary, simulate
 
     spec, vehicle_file, cycle_file = spec_from_args(args)
+    fmu = _run_fmu(args)
     summary = simulate(
         spec,
         Path(args.out),
@@ -117,6 +130,7 @@ def _simulate(args: argparse.Namespace) -> int:
         output_rate_hz=args.output_rate_hz,
         vehicle_file=vehicle_file,
         cycle_file=cycle_file,
+        fmu=fmu,
     )
     print(format_summary(summary))
     print(f"results in {args.out}/ (summary.json, timeseries.parquet, *.png)")
@@ -129,6 +143,10 @@ def main(argv: list[str] | None = None) -> int:
     sim = sub.add_parser("simulate", help="simulate a drive cycle offline, as fast as possible",
                          epilog="--cycle and --vehicle also take a CSV / YAML file path")
     add_spec_flags(sim)
+    sim.add_argument("--fmu-path", "--fmu", default=None,
+                     help="ice-model fmu: the FMU file (FMI 2.0 co-simulation)")
+    sim.add_argument("--fmu-mapping-path", "--fmu-mapping", default=None,
+                     help="ice-model fmu: the FMU's variable-mapping YAML")
     sim.add_argument("--dt", type=float, default=0.001, help="step in s (default 0.001)")
     sim.add_argument("--out", required=True, help="output folder")
     sim.add_argument("--soc-init", type=float, default=None, help="override the initial SOC")

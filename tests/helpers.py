@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import random
 import socket
 import time
@@ -47,10 +48,12 @@ def wait_for(cond: Callable[[], Any], timeout_s: float, what: str, poll_s: float
         time.sleep(poll_s)
 
 
-def start_args(cycle: str | Path, run_id: str | None = None, **spec: Any) -> dict[str, Any]:
+def start_args(cycle: str | Path, run_id: str | None = None, fmu_file: Path | None = None,
+               fmu_mapping_file: Path | None = None, **spec: Any) -> dict[str, Any]:
     """A worker start request's args: the RunSpec of a library cycle name, or of a cycle CSV
     (sent as its content in the request's cycle_csv, named by its stem; ``path.csv@0:10``
-    slices it). The worker reads no path."""
+    slices it); ``fmu_file`` with ``fmu_mapping_file``: an FMU as the backend's store sends
+    it (spec.fmu its sha256, fmu_bytes, fmu_mapping). The worker reads no path."""
     text = str(cycle)
     path, at, cut = text.partition("@")
     args: dict[str, Any] = {}
@@ -59,6 +62,11 @@ def start_args(cycle: str | Path, run_id: str | None = None, **spec: Any) -> dic
         text = Path(path).stem + (at + cut)
     if spec.get("pace") != "accelerated":
         spec.pop("speed_factor", None)
+    if fmu_file is not None:
+        assert fmu_mapping_file is not None
+        args["fmu_bytes"] = Path(fmu_file).read_bytes()
+        args["fmu_mapping"] = Path(fmu_mapping_file).read_text()
+        spec["fmu"] = hashlib.sha256(args["fmu_bytes"]).hexdigest()
     args["spec"] = {"cycle": text, **spec}
     if run_id is not None:
         args["run_id"] = run_id

@@ -8,8 +8,9 @@ from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Path, Query, status
 
-from backend.deps import Operator, ServicesDep, Viewer, checked_name
+from backend.deps import Operator, Services, ServicesDep, Viewer, checked_name
 from backend.fleet import BenchView
+from backend.fmu_store import FmuInvalid
 from backend.link import as_dict
 from backend.repos import Role, Run, RunStatus
 from backend.routers.runs import run_out
@@ -78,6 +79,22 @@ def unlock(bench: BenchName, user: Operator, svc: ServicesDep) -> Message:
     return Message(message=f"bench {bench} unlocked")
 
 
+def stored_fmu(svc: Services, sha256: str) -> tuple[bytes, str]:
+    """A stored FMU's bytes (checked against its sha256) and mapping YAML, for its worker:
+    the worker reads no file of the backend's and opens no path from a request."""
+    item = svc.repo.fmu(sha256)
+    if item is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no stored FMU {sha256} (GET /api/fmus "
+                                                       "lists them; an admin uploads them)")
+    try:
+        return svc.fmus.read(sha256), str(item["mapping_yaml"])
+    except FmuInvalid as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+    except OSError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT,
+                            f"stored FMU {sha256}: its file is unreadable: {exc}") from None
+
+
 @router.post("/{bench}/runs", response_model=RunOut, status_code=status.HTTP_201_CREATED)
 def start_run(bench: BenchName, body: RunSpec, user: Operator, svc: ServicesDep) -> RunOut:
     """Start the run ``body`` describes (its rules: the RunSpec's, 422 naming the field)."""
@@ -97,6 +114,7 @@ def start_run(bench: BenchName, body: RunSpec, user: Operator, svc: ServicesDep)
         except OSError as exc:
             raise HTTPException(status.HTTP_404_NOT_FOUND,
                                 f"cycle {cycle!r}: its file is unreadable: {exc}") from None
+    fmu = stored_fmu(svc, body.fmu) if body.fmu is not None else None
     active = svc.repo.active_runs(bench)
     if active:
         raise HTTPException(status.HTTP_409_CONFLICT,
@@ -114,6 +132,8 @@ def start_run(bench: BenchName, body: RunSpec, user: Operator, svc: ServicesDep)
     payload: dict[str, object] = {"run_id": run_id, "spec": body.stored()}
     if cycle_csv is not None:
         payload["cycle_csv"] = cycle_csv
+    if fmu is not None:
+        payload["fmu_bytes"], payload["fmu_mapping"] = fmu
     try:
         started = as_dict(call(svc, bench, "start", payload, caller=user.username))
     except HTTPException:

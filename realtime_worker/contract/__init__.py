@@ -92,6 +92,8 @@ from .results import (
 from .rpc import (
     FAULT_METHOD,
     MAX_CYCLE_CSV_BYTES,
+    MAX_FMU_BYTES,
+    MAX_FMU_MAPPING_BYTES,
     MAX_RPC_BYTES,
     ErrorCode,
     FaultKind,
@@ -133,6 +135,8 @@ __all__ = [
     "ChunkRequest",
     "MAX_CHUNK_BYTES",
     "MAX_CYCLE_CSV_BYTES",
+    "MAX_FMU_BYTES",
+    "MAX_FMU_MAPPING_BYTES",
     "RUN_FILES",
     "RUN_ID_RE",
     "RunFile",

@@ -14,6 +14,9 @@ from .runspec import RunSpec, parse_spec
 MAX_RPC_BYTES: Final = 64 * 1024  # a request is a few hundred bytes; refuse anything absurd
 # An uploaded cycle travels in its start request as CSV text (a 24 h cycle at 1 Hz is ~1.5 MB)
 MAX_CYCLE_CSV_BYTES: Final = 4 * 1024 * 1024
+# A stored FMU travels in its start request as its file's bytes with its mapping YAML's text
+MAX_FMU_BYTES: Final = 32 * 1024 * 1024
+MAX_FMU_MAPPING_BYTES: Final = 64 * 1024
 
 
 class ErrorCode(StrEnum):
@@ -38,6 +41,10 @@ class StartArgs:
     # library holds the cycle. The worker parses it with its own cycle reader; no path to a
     # file crosses the wire.
     cycle_csv: str | None = None
+    # ``spec.fmu``'s file (the worker checks that it hashes to ``spec.fmu`` before using it)
+    # and its mapping YAML's text, both from the backend's FMU store; None without spec.fmu.
+    fmu_bytes: bytes | None = None
+    fmu_mapping: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,6 +84,10 @@ def encode_request(req: RpcRequest) -> bytes:
             args = {"spec": a.spec.stored(), "run_id": a.run_id}
             if a.cycle_csv is not None:
                 args["cycle_csv"] = a.cycle_csv
+            if a.fmu_bytes is not None:
+                args["fmu_bytes"] = a.fmu_bytes
+            if a.fmu_mapping is not None:
+                args["fmu_mapping"] = a.fmu_mapping
         case StopArgs():
             args = {"reason": a.reason}
         case GetParamsArgs():
@@ -98,11 +109,7 @@ def _args_for(method: RpcMethod, args: dict[str, Any]) -> RpcArgs:
                 spec = parse_spec(r.map_("spec"), f"{r.what}.spec")
             except ValueError as exc:
                 raise ContractError(str(exc)) from None
-            out = StartArgs(spec, r.str_("run_id", True) if r.has("run_id") else None,
-                            r.str_("cycle_csv", True) if r.has("cycle_csv") else None)
-            if out.cycle_csv is not None and len(out.cycle_csv.encode()) > MAX_CYCLE_CSV_BYTES:
-                raise ContractError(f"rpc start args.cycle_csv: more than {MAX_CYCLE_CSV_BYTES} "
-                                    "bytes")
+            out = _start_args(r, spec)
         case RpcMethod.STOP | RpcMethod.ABORT:
             out = StopArgs(reason=r.str_("reason") if r.has("reason") else "")
         case RpcMethod.GET_PARAMS:
@@ -115,6 +122,27 @@ def _args_for(method: RpcMethod, args: dict[str, Any]) -> RpcArgs:
             out = SetParamsArgs({k: param_value(f"rpc set_params args.values.{k}", v)
                                  for k, v in values.items()})
     r.done()
+    return out
+
+
+def _start_args(r: Reader, spec: RunSpec) -> StartArgs:
+    out = StartArgs(spec, r.str_("run_id", True) if r.has("run_id") else None,
+                    r.str_("cycle_csv", True) if r.has("cycle_csv") else None,
+                    r.raw("fmu_bytes") if r.has("fmu_bytes") else None,
+                    r.str_("fmu_mapping", True) if r.has("fmu_mapping") else None)
+    if out.cycle_csv is not None and len(out.cycle_csv.encode()) > MAX_CYCLE_CSV_BYTES:
+        raise ContractError(f"{r.what}.cycle_csv: more than {MAX_CYCLE_CSV_BYTES} bytes")
+    if out.fmu_bytes is not None and not isinstance(out.fmu_bytes, bytes):
+        raise ContractError(f"{r.what}.fmu_bytes: expected bytes, got "
+                            f"{type(out.fmu_bytes).__name__}")
+    if out.fmu_bytes is not None and len(out.fmu_bytes) > MAX_FMU_BYTES:
+        raise ContractError(f"{r.what}.fmu_bytes: more than {MAX_FMU_BYTES} bytes")
+    if out.fmu_mapping is not None and len(out.fmu_mapping.encode()) > MAX_FMU_MAPPING_BYTES:
+        raise ContractError(f"{r.what}.fmu_mapping: more than {MAX_FMU_MAPPING_BYTES} bytes")
+    if (spec.fmu is None) != (out.fmu_bytes is None) or \
+            (out.fmu_bytes is None) != (out.fmu_mapping is None):
+        raise ContractError(f"{r.what}: spec.fmu, fmu_bytes and fmu_mapping go together (a "
+                            "stored FMU travels as its bytes and its mapping's text)")
     return out
 
 
@@ -134,7 +162,8 @@ def decode_request(method: RpcMethod | str, data: bytes | None) -> RpcRequest:
     m = parse_method(method)
     if data is None or len(data) == 0:
         return RpcRequest(m, _args_for(m, {}))
-    limit = MAX_RPC_BYTES + (MAX_CYCLE_CSV_BYTES if m is RpcMethod.START else 0)
+    limit = MAX_RPC_BYTES + (MAX_CYCLE_CSV_BYTES + MAX_FMU_BYTES + MAX_FMU_MAPPING_BYTES
+                             if m is RpcMethod.START else 0)
     if len(data) > limit:
         raise ContractError(f"rpc request: {len(data)} bytes exceeds {limit}")
     r = unpack("rpc request", data)

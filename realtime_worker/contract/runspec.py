@@ -54,7 +54,8 @@ VEHICLE_PATTERN: Final = r"^[A-Za-z0-9_-]{1,64}$"
 # between 0 and 120 s, shifted to start at 0.
 CYCLE_PATTERN: Final = r"^[A-Za-z0-9_.-]{1,64}(@\d+(\.\d+)?:\d+(\.\d+)?)?$"
 _CYCLE_RE: Final = re.compile(r"^(?P<name>[^@]+)(@(?P<a>[\d.]+):(?P<b>[\d.]+))?$")
-WorkerPath = Annotated[str, Field(min_length=1, max_length=1024)]
+# A stored FMU's id: the hex sha256 of its file (the backend's FMU store)
+SHA256_PATTERN: Final = r"^[0-9a-f]{64}$"
 ParamName = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]{0,63}$")]
 ParamValue = Annotated[float, Field(allow_inf_nan=False)] | int | bool | str
 
@@ -67,8 +68,7 @@ APPLIES_WHEN: Final[dict[str, dict[str, tuple[str | bool, ...]]]] = {
     "hot_start": {"ice_source": (IceSource.SIMULATED,), "ice_model": (IceModel.THERMAL,)},
     "start_temp_c": {"ice_source": (IceSource.SIMULATED,), "ice_model": (IceModel.THERMAL,),
                      "hot_start": (False,)},
-    "fmu_path": {"ice_source": (IceSource.SIMULATED,), "ice_model": (IceModel.FMU,)},
-    "fmu_mapping_path": {"ice_source": (IceSource.SIMULATED,), "ice_model": (IceModel.FMU,)},
+    "fmu": {"ice_source": (IceSource.SIMULATED,), "ice_model": (IceModel.FMU,)},
     "speed_factor": {"pace": (Pace.ACCELERATED,)},
 }
 
@@ -113,11 +113,9 @@ class RunSpec(BaseModel):
     start_temp_c: StartTempC | None = Field(None, title="Start temperature (°C)", description=(
         f"cold start: soak of the whole engine, {START_TEMP_C_MIN:g}..{START_TEMP_C_MAX:g} "
         "degC; left out: the vehicle's (else the ambient)"))
-    fmu_path: WorkerPath | None = Field(None, title="FMU file", description=(
-        "the FMU, a path on the worker's machine"), json_schema_extra={"x-cli-aliases": ["--fmu"]})
-    fmu_mapping_path: WorkerPath | None = Field(None, title="FMU mapping", description=(
-        "the FMU's mapping YAML, a path on the worker's machine"),
-        json_schema_extra={"x-cli-aliases": ["--fmu-mapping"]})
+    fmu: str | None = Field(None, pattern=SHA256_PATTERN, title="FMU", description=(
+        "a stored FMU by its sha256 (an admin uploads FMUs with their mapping: /api/fmus); "
+        "left out: the vehicle's own"), json_schema_extra={"x-options": "fmus"})
     pace: Pace = Field(Pace.REALTIME, strict=False, json_schema_extra={"x-labels": {
         "realtime": "real time", "accelerated": "accelerated (virtual bench only)",
         "offline": "offline, as fast as possible (virtual bench only)"}})

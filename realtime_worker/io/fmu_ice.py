@@ -35,12 +35,15 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-import yaml  # type: ignore[import-untyped]
+import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
 from realtime_worker.io import yaml_unique
 from realtime_worker.model.ice import HOT_REFERENCE_K, IceKind, MeasuredIce
 from realtime_worker.model.params import IceParams
+
+# The FMI versions this slot runs (fmpy's FMU2Slave)
+FMI_VERSIONS = ("2.0",)
 
 
 class FmuMappingError(ValueError):
@@ -96,13 +99,22 @@ class FmuMapping(BaseModel):
 def load_mapping(path: Path) -> FmuMapping:
     """Read and validate a mapping YAML; errors name the file and the problem."""
     try:
-        doc = yaml_unique.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
+        text = path.read_text()
+    except OSError as exc:
         raise ValueError(f"FMU mapping {path}: cannot read: {exc}") from exc
+    return parse_mapping(text, str(path))
+
+
+def parse_mapping(text: str, where: str) -> FmuMapping:
+    """Validate a mapping YAML's text; errors name ``where`` (its file) and the problem."""
+    try:
+        doc = yaml_unique.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ValueError(f"FMU mapping {where}: cannot read: {exc}") from exc
     try:
         return FmuMapping.model_validate(doc)
     except ValidationError as exc:
-        raise ValueError(f"FMU mapping {path} is invalid:\n{exc}") from exc
+        raise ValueError(f"FMU mapping {where} is invalid:\n{exc}") from exc
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,8 +146,9 @@ def check_model_description(fmu_path: Path, mapping: FmuMapping) -> Any:
     except Exception as exc:  # fmpy raises plain Exception/zip/XML errors for bad files
         raise FmuMappingError(fmu_path, [f"not a readable FMU: {exc}"]) from exc
     problems: list[str] = []
-    if md.fmiVersion != "2.0":
-        problems.append(f"FMI version {md.fmiVersion} is not supported (this slot runs FMI 2.0)")
+    if md.fmiVersion not in FMI_VERSIONS:
+        problems.append(f"FMI version {md.fmiVersion} is not supported (this slot runs FMI "
+                        f"{', '.join(FMI_VERSIONS)})")
     if md.coSimulation is None:
         problems.append("FMU has no co-simulation interface (model exchange only)")
     by_name = {v.name: v for v in md.modelVariables}

@@ -31,7 +31,7 @@ from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.results import RunSummary
 from realtime_worker.model.simulation import CHANNELS, Simulation, state_names
-from realtime_worker.setup.build import IceChoice, build_simulation, ice_choice
+from realtime_worker.setup.build import IceChoice, RunFmu, build_simulation, ice_choice
 
 
 @dataclass
@@ -156,12 +156,15 @@ def simulate(
     output_rate_hz: float = 100.0,
     vehicle_file: Path | None = None,
     cycle_file: Path | None = None,
+    fmu: RunFmu | None = None,
 ) -> dict[str, Any]:
     """The ``simulate`` command: run ``spec``, compare with the twin, write it all to out_dir.
 
     ``vehicle_file`` / ``cycle_file``: a vehicle YAML / cycle CSV outside the library, in place
-    of the spec's names. The ICE choice is the vehicle's ``ice`` section unless the spec
-    overrides it; the conventional twin runs with the same choice and the parameters it has.
+    of the spec's names; ``fmu``: the FMU file and mapping YAML of an ``ice_model fmu`` run
+    (the user's own files: ``--fmu-path``, ``--fmu-mapping-path``). The ICE choice is the
+    vehicle's ``ice`` section unless the spec or ``fmu`` overrides it; the conventional twin
+    runs with the same choice and the parameters it has.
     The pace is the machine's: as fast as it goes.
     """
     if spec.ice_source is IceSource.BENCH:
@@ -170,7 +173,7 @@ def simulate(
     vp = load_vehicle(vpath)
     if soc_init is not None:
         vp = replace(vp, soc_init=soc_init)
-    ice = ice_choice(read_vehicle(vpath), spec)
+    ice = ice_choice(read_vehicle(vpath), spec, fmu)
     cycle = resolve_cycle(spec.cycle_name, spec.cycle_slice, cycle_file)
     main = run_cycle(vp, cycle, dt_s, output_rate_hz, progress, vp.name, ice, spec.params)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -181,7 +184,7 @@ def simulate(
         twin_vp = load_vehicle(tp)
         twin_cycle = resolve_cycle(spec.cycle_name, spec.cycle_slice, cycle_file)
         twin_out = run_cycle(twin_vp, twin_cycle, dt_s, output_rate_hz, progress, twin_vp.name,
-                             ice_choice(read_vehicle(tp), spec), spec.params, known_only=True)
+                             ice_choice(read_vehicle(tp), spec, fmu), spec.params, known_only=True)
         summary["comparison"] = _comparison(summary, twin_out.summary, twin_vp.name)
         (out_dir / "twin_summary.json").write_text(json.dumps(twin_out.summary, indent=2) + "\n")
         write_timeseries(out_dir / "twin_timeseries.parquet", twin_out.rows)

@@ -7,7 +7,8 @@ loop: closing the journal, MDF4 finalisation and run.json. Errors in a start req
 
 The vehicle and the cycle of a start request are resolved by ``setup.run_inputs``: a
 built-in cycle name (with an optional ``@start:end`` slice) or an uploaded cycle's CSV text
-(``cycle_csv``), checked by the worker's own cycle reader; a path is refused.
+(``cycle_csv``), checked by the worker's own cycle reader; a path is refused. A stored FMU
+travels as its bytes, checked against its sha256 (``runtime/fmu_cache.py``).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from realtime_worker.model.cycles import Cycle, CycleError
 from realtime_worker.model.results import RunSummary, completion_pct
 from realtime_worker.model.simulation import Simulation
 from realtime_worker.runtime.bench_config import BenchConfig
+from realtime_worker.runtime.fmu_cache import stored_fmu
 from realtime_worker.runtime.limits import LimitMonitor
 from realtime_worker.runtime.loop import LoopStatsSnapshot
 from realtime_worker.runtime.mdf_export import FinaliseReport
@@ -92,8 +94,9 @@ def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamS
         vpath = vehicle_path(spec.vehicle)
         vp = cached_vehicle(vpath)
         cycle = start_cycle(args)
+        fmu = stored_fmu(args, Path(cfg.data_dir) / "fmus")  # its bytes checked first
         # the vehicle's ICE choice unless the spec overrides it
-        choice = ice_choice(read_vehicle(vpath), spec)
+        choice = ice_choice(read_vehicle(vpath), spec, fmu)
     except (VehicleConfigError, CycleError, MapFileError, OSError) as exc:
         raise ValueError(str(exc)) from None
     run_id = args.run_id or c.new_run_id(cfg.bench)

@@ -44,10 +44,20 @@ from realtime_worker.model.simulation import Simulation
 from realtime_worker.model.thermal_params import EngineGeometry, OilVogel, ThermalParams
 
 if TYPE_CHECKING:  # fmpy is imported only by FMU runs
-    from realtime_worker.io.fmu_ice import FmuEngine
+    from realtime_worker.io.fmu_ice import FmuEngine, FmuMapping
 
 DEFAULT_SOAK_C = 23.0
 DEFAULT_ICE_MAPS = PROJECT_ROOT / "maps" / "ice_1p4tsi"  # holds wall_heat_share
+
+
+@dataclass(frozen=True, slots=True)
+class RunFmu:
+    """The FMU of a run as a local file with its mapping: the offline CLI's own files (a
+    mapping YAML path), or the worker's checked copy of a stored FMU (the mapping's text)."""
+
+    path: Path
+    mapping_path: Path | None = None
+    mapping_yaml: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,6 +65,7 @@ class IceChoice:
     model: IceModel = IceModel.MAP
     fmu_path: Path | None = None
     fmu_mapping_path: Path | None = None
+    fmu_mapping_yaml: str | None = None  # the mapping as text (a stored FMU's)
     ambient_k: float = DEFAULT_SOAK_C + ZERO_C_K
     start_temp_k: float | None = None  # cold-start soak; None = ambient
     hot_start: bool = False
@@ -63,37 +74,52 @@ class IceChoice:
     gearbox: GearboxCfg | None = None
 
 
+    def fmu_mapping(self) -> FmuMapping:
+        """The FMU's mapping, validated (ValueError naming its problems)."""
+        from realtime_worker.io.fmu_ice import load_mapping, parse_mapping
+
+        if self.fmu_mapping_yaml is not None:
+            return parse_mapping(self.fmu_mapping_yaml, "of the stored FMU")
+        assert self.fmu_mapping_path is not None
+        return load_mapping(self.fmu_mapping_path)
+
+
 def _abs(p: str | Path) -> Path:
     q = Path(p)
     return q if q.is_absolute() else PROJECT_ROOT / q
 
 
-def ice_choice(cfg: VehicleCfg | None = None, spec: RunSpec | None = None) -> IceChoice:
-    """The vehicle config's ``ice`` choice, overridden by what the run's spec sets. The spec's
-    rules are checked again with the vehicle's own ICE model where the spec leaves it to the
-    vehicle (ValueError naming the field)."""
+def ice_choice(cfg: VehicleCfg | None = None, spec: RunSpec | None = None,
+               fmu: RunFmu | None = None) -> IceChoice:
+    """The vehicle config's ``ice`` choice, overridden by what the run's spec sets and by
+    ``fmu``, the run's own FMU file (the stored FMU ``spec.fmu`` names, or the offline CLI's).
+    The spec's rules are checked again with the vehicle's own ICE model where the spec leaves
+    it to the vehicle (ValueError naming the field)."""
     ic = cfg.ice if cfg is not None else None
     own = IceModel(ic.model) if ic is not None else IceModel.MAP
     if spec is not None:
         spec = spec.for_vehicle(own)
     kind = spec.ice_model if spec is not None and spec.ice_model is not None else own
-    fmu_p = spec.fmu_path if spec is not None and spec.fmu_path is not None else (
-        ic.fmu if ic is not None else None)
-    map_p = spec.fmu_mapping_path if spec is not None and spec.fmu_mapping_path is not None \
-        else (ic.fmu_mapping if ic is not None else None)
+    if spec is not None and spec.fmu is not None and fmu is None:
+        raise ValueError(f"stored FMU {spec.fmu} was not received with the run")
+    if fmu is not None and kind is not IceModel.FMU:
+        raise ValueError(f"an FMU applies only with ice_model=fmu (got ice_model={kind.value})")
+    map_text = fmu.mapping_yaml if fmu is not None else None
+    fmu_p = fmu.path if fmu is not None else (ic.fmu if ic is not None else None)
+    map_p = fmu.mapping_path if fmu is not None else (ic.fmu_mapping if ic is not None else None)
     if spec is not None and (spec.start_temp_c is not None or spec.hot_start is not None):
         t_start_c, is_hot = spec.start_temp_c, bool(spec.hot_start)  # the spec's start wins
     else:
         t_start_c = ic.start_temp_c if ic is not None else None
         is_hot = ic.hot_start if ic is not None else False
-    if kind is IceModel.FMU and (fmu_p is None or map_p is None):
-        raise ValueError("ICE model fmu needs an FMU file and a mapping YAML "
-                         "(fmu_path and fmu_mapping_path, or the vehicle's ice.fmu, "
-                         "ice.fmu_mapping)")
+    if kind is IceModel.FMU and (fmu_p is None or (map_p is None and map_text is None)):
+        raise ValueError("ICE model fmu needs an FMU and its mapping: a stored FMU (fmu), or "
+                         "the vehicle's ice.fmu and ice.fmu_mapping")
     return IceChoice(
         model=kind,
         fmu_path=_abs(fmu_p) if fmu_p is not None else None,
         fmu_mapping_path=_abs(map_p) if map_p is not None else None,
+        fmu_mapping_yaml=map_text,
         ambient_k=(ic.ambient_temp_c if ic is not None else DEFAULT_SOAK_C) + ZERO_C_K,
         start_temp_k=None if t_start_c is None else t_start_c + ZERO_C_K,
         hot_start=is_hot,
@@ -162,13 +188,13 @@ FMU_PROBE_STEPS = 200
 def probe_fmu_step_us(choice: IceChoice, dt_s: float, steps: int = FMU_PROBE_STEPS) -> float:
     """Median cost [us] of one FMU round trip (set inputs, doStep, get outputs), measured on a
     separate, throw-away instance of the run's FMU at idle (speed 84 rad/s, 0 N m)."""
-    from realtime_worker.io.fmu_ice import FmuIce, FmuIceInputs, load_mapping
+    from realtime_worker.io.fmu_ice import FmuIce, FmuIceInputs
 
-    assert choice.fmu_path is not None and choice.fmu_mapping_path is not None
+    assert choice.fmu_path is not None
     inp = FmuIceInputs(speed_rad_s=84.0, torque_demand_nm=0.0, coolant_temp_k=363.15,
                        oil_temp_k=363.15)
     ns: list[int] = []
-    with FmuIce(choice.fmu_path, load_mapping(choice.fmu_mapping_path)) as fmu:
+    with FmuIce(choice.fmu_path, choice.fmu_mapping()) as fmu:
         for i in range(steps):
             t0 = time.perf_counter_ns()
             fmu.step(i * dt_s, dt_s, inp)
@@ -204,12 +230,12 @@ def build_simulation(
     if choice.model is IceModel.THERMAL:
         return Simulation(vp, cycle, dt_s, ThermalIce(vp.ice, thermal_setup(choice)),
                           gearbox_oil_setup(choice, vp)), None
-    from realtime_worker.io.fmu_ice import FmuEngine, FmuIce, FmuInput, load_mapping
+    from realtime_worker.io.fmu_ice import FmuEngine, FmuIce, FmuInput
 
-    assert choice.fmu_path is not None and choice.fmu_mapping_path is not None
+    assert choice.fmu_path is not None
     if not choice.fmu_path.is_file():
         raise ValueError(f"FMU file {choice.fmu_path} does not exist")
-    mapping = load_mapping(choice.fmu_mapping_path)
+    mapping = choice.fmu_mapping()
     fmu = FmuIce(choice.fmu_path, mapping)  # validates the modelDescription first
     ice = FmuEngine(vp.ice, fmu, FmuInput.TORQUE_DEMAND_NM not in mapping.inputs)
     return Simulation(vp, cycle, dt_s, ice), ice

@@ -96,8 +96,7 @@ OLD_ROWS = [  # (row values after id, the spec it migrates into)
       None, 1, None, None), {"cycle": "up_1", "pace": "offline", "ice_model": "thermal",
                              "hot_start": True}),
     (("b2", "nedc", "golf_gte_p2", "simulated", "realtime", "finished", 4.0, None, "fmu", None,
-      0, "/w/e.fmu", "/w/m.yaml"), {"cycle": "nedc", "ice_model": "fmu",
-                                    "fmu_path": "/w/e.fmu", "fmu_mapping_path": "/w/m.yaml"}),
+      0, "/w/e.fmu", "/w/m.yaml"), {"cycle": "nedc", "ice_model": "fmu"}),  # no path kept
     (("b3", "nedc", "golf_gte_p2", "bench", "realtime", "running", 5.0, None, None, None, 0,
       None, None), {"cycle": "nedc", "ice_source": "bench"}),
 ]

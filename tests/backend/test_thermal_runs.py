@@ -17,9 +17,9 @@ BAD = [  # (body additions, words the 422 must contain)
     ({"hot_start": True, "start_temp_c": 10.0}, ["hot_start", "start_temp_c"]),
     ({"ice_source": "bench", "ice_model": "thermal"}, ["ice_model", "ice_source=bench"]),
     ({"ice_source": "bench", "start_temp_c": 5.0}, ["start_temp_c", "ice_source=bench"]),
-    ({"ice_model": "map", "fmu_path": "/x.fmu"}, ["fmu_path", "ice_model=fmu"]),
-    ({"ice_model": "thermal", "fmu_path": "/x.fmu", "fmu_mapping_path": "/x.yaml"},
-     ["fmu_path applies", "fmu_mapping_path applies", "ice_model=thermal"]),
+    ({"ice_model": "map", "fmu": "aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa"}, ["fmu", "ice_model=fmu"]),
+    ({"ice_model": "thermal", "fmu": "aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa", "hot_start": True, "start_temp_c": 5.0},
+     ["fmu applies", "start_temp_c applies", "ice_model=thermal"]),
     ({"ice_model": "map", "hot_start": True}, ["hot_start", "thermal"]),
     ({"ice_model": "thermal", "start_temp_c": 121.0}, ["start_temp_c", "120"]),
     ({"ice_model": "thermal", "start_temp_c": -41.0}, ["start_temp_c", "-40"]),
@@ -69,13 +69,12 @@ def test_real_worker_thermal_cold_start_at_10c_in_history(backend: Backend) -> N
     c = b.client
     b.start_real_worker()
     b.upload_cycle("short8", short_cycle_csv(8))
-    # a missing FMU (a worker-side path): the worker's refusal, naming the file, reaches the
+    # an FMU run without an FMU (the vehicle names none): the worker's refusal reaches the
     # caller as the worker's "refused" (409); no run is kept
     r = c.post(f"/api/benches/{REAL_BENCH}/runs", headers=b.operator,
-               json={"cycle": "short8", "ice_model": "fmu", "fmu_path": "/nope.fmu",
-                     "fmu_mapping_path": "/nope.yaml"})
+               json={"cycle": "short8", "ice_model": "fmu"})
     assert r.status_code == 409 and r.json()["detail"]["code"] == "refused", r.text
-    assert "/nope.fmu" in _detail(r) and "does not exist" in _detail(r), r.text
+    assert "needs an FMU and its mapping" in _detail(r), r.text
     assert c.get("/api/runs", headers=b.viewer).json()["total"] == 0
     r = c.post(f"/api/benches/{REAL_BENCH}/runs", headers=b.operator,
                json={"cycle": "short8", "pace": "accelerated", "speed_factor": 4.0,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -54,9 +55,11 @@ def test_start_args_carry_the_run_spec_and_round_trip() -> None:
         cycle="nedc", vehicle="golf_gte_p2", ice_model=c.IceModel.THERMAL, start_temp_c=5.0,
         hot_start=False)), "alice")
     assert c.decode_request("start", c.encode_request(full)) == full
+    data = b"PK\x05\x06" + bytes(18)  # the bytes travel as they are; the worker checks them
     fmu = c.RpcRequest(c.RpcMethod.START, c.StartArgs(c.RunSpec(
-        cycle="nedc", vehicle="v", ice_model=c.IceModel.FMU, fmu_path="/x/e.fmu",
-        fmu_mapping_path="/x/m.yaml"), run_id="r1", cycle_csv="time_s,speed_kmh\n0,0\n9,0\n"))
+        cycle="nedc", vehicle="v", ice_model=c.IceModel.FMU, fmu=hashlib.sha256(data).hexdigest()),
+        run_id="r1", cycle_csv="time_s,speed_kmh\n0,0\n9,0\n", fmu_bytes=data,
+        fmu_mapping="inputs: {}\n"))
     assert c.decode_request("start", c.encode_request(fmu)) == fmu
     r = c.make_request("start", {"spec": {"cycle": "nedc", "ice_model": "thermal",
                                           "hot_start": True}})
@@ -129,7 +132,7 @@ def test_wrong_fmu_or_mapping_refused_before_the_run(toy_fmu: tuple[Path, Path],
         assert rc == 2 and needle in err, err
         assert not out.exists()  # refused before the run: nothing written
     rc = main(["simulate", "--cycle", str(cyc), "--out", str(tmp_path / "o"), "--ice", "fmu"])
-    assert rc == 2 and "fmu_path" in capsys.readouterr().err
+    assert rc == 2 and "needs an FMU and its mapping" in capsys.readouterr().err
 
 
 def test_start_temperature_without_the_thermal_ice_is_refused(

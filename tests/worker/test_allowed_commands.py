@@ -166,8 +166,8 @@ def test_fault_state_allows_reset_only(r: Rig, tmp_path: Path) -> None:
     fmu = Path(pythonfmu_builder.FmuBuilder.build_FMU(src, dest=tmp_path)).resolve()
     w = Walk(r, _cruise(tmp_path / "cruise.csv"))
     w.check(S.IDLE)
-    w.take(S.IDLE, M.START, ice_model="fmu", fmu_path=str(fmu),
-           fmu_mapping_path=str(_mapping(tmp_path, GOOD)))
+    w.take(S.IDLE, M.START, ice_model="fmu", fmu_file=fmu,
+           fmu_mapping_file=_mapping(tmp_path, GOOD))
     w.check(S.FAULT)
     last = r.col.last_status()
     assert last is not None and any("step failed" in a for a in last.alarms), last

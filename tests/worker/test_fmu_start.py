@@ -45,7 +45,7 @@ def test_worker_runs_a_cycle_with_the_fmu_ice(rig: Rig, cycle_csv: Path, toy_fmu
                                                tmp_path: Path) -> None:
     m = _mapping(tmp_path, GOOD)
     run_id = rig.start_run(str(cycle_csv), vehicle=VEHICLE, ice_model="fmu",
-                           fmu_path=str(toy_fmu), fmu_mapping_path=str(m))
+                           fmu_file=toy_fmu, fmu_mapping_file=m)
     st = rig.wait_state(run_id, *DONE, timeout_s=120)
     assert st.state is c.RunState.FINISHED, st
     data = run_json(rig, run_id)
@@ -68,7 +68,7 @@ def test_wrong_fmu_mapping_refused_by_the_start_rpc(rig: Rig, cycle_csv: Path, t
     bad = _mapping(tmp_path, {**GOOD, "inputs": {**GOOD["inputs"], "speed_rad_s": "n_eng"}},
                    "bad.yaml")
     rep = rig.call("start", start_args(cycle_csv, vehicle=VEHICLE, ice_model="fmu",
-                                       fmu_path=str(toy_fmu), fmu_mapping_path=str(bad)),
+                                       fmu_file=toy_fmu, fmu_mapping_file=bad),
                    timeout_s=20.0)
     assert not rep.ok and rep.error is not None
     assert "'n_eng' not in the FMU" in rep.error.message, rep.error.message
@@ -82,8 +82,8 @@ def test_realtime_pace_probes_the_fmu_and_runs(rig: Rig, cycle_csv: Path, toy_fm
     tests/thermal/test_fmu_ice.py with a zero budget) and the run goes through."""
     m = _mapping(tmp_path, GOOD)
     rep = rig.call("start", start_args(cycle_csv, vehicle=VEHICLE, pace="realtime",
-                                       ice_model="fmu", fmu_path=str(toy_fmu),
-                                       fmu_mapping_path=str(m)), timeout_s=20.0)
+                                       ice_model="fmu", fmu_file=toy_fmu,
+                                       fmu_mapping_file=m), timeout_s=20.0)
     assert rep.ok, rep.error
     run_id = str(rep.result["run_id"])
     st = rig.wait_state(run_id, *DONE, timeout_s=120)

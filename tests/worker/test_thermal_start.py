@@ -1,4 +1,5 @@
-"""Start request with the thermal ICE: the worker runs it; a missing FMU is refused."""
+"""Start request with the thermal ICE: the worker runs it; an FMU run without an FMU is
+refused."""
 
 from __future__ import annotations
 
@@ -37,8 +38,7 @@ def test_thermal_ice_run_through_the_worker(rig: Rig, cycle_csv: Path) -> None:
 
 
 def test_missing_fmu_refused_by_the_start_rpc(rig: Rig, cycle_csv: Path) -> None:
-    rep = rig.call("start", start_args(cycle_csv, vehicle="golf_gte_p2", ice_model="fmu",
-                                       fmu_path="/nope.fmu", fmu_mapping_path="/nope.yaml"))
+    """ice_model fmu without a stored FMU, on a vehicle that names none of its own."""
+    rep = rig.call("start", start_args(cycle_csv, vehicle="golf_gte_p2", ice_model="fmu"))
     assert not rep.ok and rep.error is not None
-    assert "/nope.fmu" in rep.error.message and "does not exist" in rep.error.message, \
-        rep.error.message
+    assert "ICE model fmu needs an FMU and its mapping" in rep.error.message, rep.error.message

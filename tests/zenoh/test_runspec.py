@@ -54,11 +54,9 @@ def test_defaults_and_the_stored_form() -> None:
      "start_temp_c applies only with ice_source=simulated (got ice_source=bench)"),
     ({"ice_source": "bench", "ice_model": "thermal"},
      "ice_model applies only with ice_source=simulated (got ice_source=bench)"),
-    # the FMU's files with the FMU only
-    ({"ice_model": "thermal", "fmu_path": "/x.fmu"},
-     "fmu_path applies only with ice_model=fmu (got ice_model=thermal)"),
-    ({"ice_model": "map", "fmu_mapping_path": "/x.yaml"},
-     "fmu_mapping_path applies only with ice_model=fmu (got ice_model=map)"),
+    # a stored FMU with the FMU ICE only
+    ({"ice_model": "thermal", "fmu": "aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa"},
+     "fmu applies only with ice_model=fmu (got ice_model=thermal)"),
     # a speed factor with the accelerated pace only
     ({"speed_factor": 2.0}, "speed_factor applies only with pace=accelerated (got pace=realtime)"),
     ({"pace": "offline", "speed_factor": 2.0},
@@ -69,8 +67,7 @@ def test_each_applies_when_rule_names_both_fields(values: dict[str, Any], text: 
 
 
 def test_every_rule_of_the_table_is_tested() -> None:
-    tested = {"ice_model", "hot_start", "start_temp_c", "fmu_path", "fmu_mapping_path",
-              "speed_factor"}
+    tested = {"ice_model", "hot_start", "start_temp_c", "fmu", "speed_factor"}
     assert set(APPLIES_WHEN) == tested
 
 
@@ -88,9 +85,9 @@ def test_what_asks_for_nothing_is_fine_anywhere() -> None:
     with pytest.raises(ValueError, match=r"with the vehicle's own ICE model \(map\): "
                        r"start_temp_c applies only with ice_model=thermal"):
         s.for_vehicle("map")
-    fmu = RunSpec(cycle="nedc", fmu_path="/x.fmu")
-    assert fmu.for_vehicle("fmu").fmu_path == "/x.fmu"
-    with pytest.raises(ValueError, match="fmu_path applies only with ice_model=fmu"):
+    fmu = RunSpec(cycle="nedc", fmu="aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa")
+    assert fmu.for_vehicle("fmu").fmu == "aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa"
+    with pytest.raises(ValueError, match="fmu applies only with ice_model=fmu"):
         fmu.for_vehicle("thermal")
     assert RunSpec(cycle="nedc", ice_model="map").for_vehicle("thermal").ice_model is IceModel.MAP
 
@@ -115,7 +112,8 @@ def test_start_temperature_bound(temp: float, ok: bool) -> None:
     ({"vehicle": "../etc/passwd"}, "spec.vehicle: String should match pattern"),
     ({"params": {"Bad Name": 1}}, "spec.params.Bad Name.[key]: String should match pattern"),
     ({"params": {"x": [1]}}, "spec.params.x."),
-    ({"fmu_path": ""}, "spec.fmu_path: String should have at least 1 character"),
+    ({"fmu": "/x.fmu"}, "spec.fmu: String should match pattern"),
+    ({"fmu_path": "/x.fmu"}, "spec.fmu_path: unknown field"),
 ])
 def test_strict_types_and_fields(values: dict[str, Any], text: str) -> None:
     assert problem(**values).startswith(text), problem(**values)

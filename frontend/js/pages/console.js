@@ -23,22 +23,22 @@ export async function render(root, ctx) {
     return null;
   }
   setCurrentBench(bench);
-  const [cycles, vehicles, viewer, schema] = await Promise.all([
+  const [cycles, vehicles, viewer, schema, fmus] = await Promise.all([
     get("/api/cycles"), get("/api/vehicles"), get("/api/viewer").catch(() => ({ enabled: false })),
-    get("/api/runspec/schema")]);
+    get("/api/runspec/schema"), get("/api/fmus").catch(() => [])]);  // fmus: operators only
   const info = benches.find((b) => b.name === bench);
   const s = { alive: info.alive, status: info.status || {}, lock: info.locked_by, channels: {},
     events: [], acked: new Set(), alarmEvents: [], connected: false, backlog: true,
     runs: {}, paceRef: null, pace: null, lastRunId: null, edited: null, shownState: null };
   const c = { s, bench, me: ctx.me, viewer };
-  layout(root, c, { benches, cycles, vehicles, schema });
+  layout(root, c, { benches, cycles, vehicles, schema, fmus });
   return connect(c);
 }
 
 // The page's parts, into c.ui, and onto the page.
-function layout(root, c, { benches, cycles, vehicles, schema }) {
+function layout(root, c, { benches, cycles, vehicles, schema, fmus }) {
   const bar = controlBar(benches, c.bench, (cmd) => sendCommand(c, cmd));
-  const form = startForm(schema, { cycles, vehicles }, () => updateControls(c));
+  const form = startForm(schema, { cycles, vehicles, fmus }, () => updateControls(c));
   // The parameter values edited away from the vehicle's defaults: the next run uses them.
   const editedLine = h("p", { class: "hint edited-params", id: "edited-params", "aria-live": "polite" });
   const tiles = liveTiles();
