@@ -19,6 +19,7 @@ import hashlib
 import os
 import tempfile
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -61,7 +62,7 @@ def check_fmu(path: Path, mapping_yaml: str, platform: str) -> FmuFacts:
     try:
         with zipfile.ZipFile(path) as z:
             bad = z.testzip()
-    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+    except (zipfile.BadZipFile, OSError, EOFError, zlib.error) as exc:
         raise FmuInvalid([f"corrupt zip archive: {exc}"]) from None
     if bad is not None:
         raise FmuInvalid([f"corrupt zip archive: member {bad!r} fails its CRC check"])

@@ -11,14 +11,16 @@ import pytest
 
 from tests.backend.conftest import REAL_BENCH, Backend, short_cycle_csv, wait_for
 
+SHA = "a" * 64  # a stored FMU's id (RunSpec.fmu)
+
 pytestmark = pytest.mark.timeout(120)
 
 BAD = [  # (body additions, words the 422 must contain)
     ({"hot_start": True, "start_temp_c": 10.0}, ["hot_start", "start_temp_c"]),
     ({"ice_source": "bench", "ice_model": "thermal"}, ["ice_model", "ice_source=bench"]),
     ({"ice_source": "bench", "start_temp_c": 5.0}, ["start_temp_c", "ice_source=bench"]),
-    ({"ice_model": "map", "fmu": "aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa"}, ["fmu", "ice_model=fmu"]),
-    ({"ice_model": "thermal", "fmu": "aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa", "hot_start": True, "start_temp_c": 5.0},
+    ({"ice_model": "map", "fmu": SHA}, ["fmu", "ice_model=fmu"]),
+    ({"ice_model": "thermal", "fmu": SHA, "hot_start": True, "start_temp_c": 5.0},
      ["fmu applies", "start_temp_c applies", "ice_model=thermal"]),
     ({"ice_model": "map", "hot_start": True}, ["hot_start", "thermal"]),
     ({"ice_model": "thermal", "start_temp_c": 121.0}, ["start_temp_c", "120"]),

@@ -21,6 +21,8 @@ from realtime_worker.contract import (
 )
 from realtime_worker.io.vehicle_files import DEFAULT_VEHICLE, VehicleConfigError, parse_vehicle
 
+SHA = "a" * 64  # a stored FMU's id (RunSpec.fmu)
+
 
 def problem(**values: Any) -> str:
     with pytest.raises(ValueError) as exc:
@@ -55,7 +57,7 @@ def test_defaults_and_the_stored_form() -> None:
     ({"ice_source": "bench", "ice_model": "thermal"},
      "ice_model applies only with ice_source=simulated (got ice_source=bench)"),
     # a stored FMU with the FMU ICE only
-    ({"ice_model": "thermal", "fmu": "aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa"},
+    ({"ice_model": "thermal", "fmu": SHA},
      "fmu applies only with ice_model=fmu (got ice_model=thermal)"),
     # a speed factor with the accelerated pace only
     ({"speed_factor": 2.0}, "speed_factor applies only with pace=accelerated (got pace=realtime)"),
@@ -85,8 +87,8 @@ def test_what_asks_for_nothing_is_fine_anywhere() -> None:
     with pytest.raises(ValueError, match=r"with the vehicle's own ICE model \(map\): "
                        r"start_temp_c applies only with ice_model=thermal"):
         s.for_vehicle("map")
-    fmu = RunSpec(cycle="nedc", fmu="aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa")
-    assert fmu.for_vehicle("fmu").fmu == "aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa"
+    fmu = RunSpec(cycle="nedc", fmu=SHA)
+    assert fmu.for_vehicle("fmu").fmu == SHA
     with pytest.raises(ValueError, match="fmu applies only with ice_model=fmu"):
         fmu.for_vehicle("thermal")
     assert RunSpec(cycle="nedc", ice_model="map").for_vehicle("thermal").ice_model is IceModel.MAP
