@@ -1,4 +1,4 @@
-"""FMU slot for a detailed ICE model: FMI 2.0 co-simulation through fmpy.
+"""FMU slot for a detailed ICE model: FMI 2.0 or 3.0 co-simulation through fmpy.
 
 Boundary: this module does I/O (unzips the FMU, loads its shared library), so it lives
 outside ``model/``. The run's setup builds an ``FmuIce`` before the run (validation,
@@ -20,9 +20,10 @@ each model-side signal::
     parameters:                   # optional start values (causality parameter, Real)
       displacement_m3: 0.0014
 
-Before the run the FMU's modelDescription.xml is checked against the mapping: FMI version 2.0,
-co-simulation interface present, every mapped variable exists, has the right causality and is
-Real. All problems are collected and reported together in one ``FmuMappingError``.
+Before the run the FMU's modelDescription.xml is checked against the mapping: FMI version 2.0
+or 3.0, co-simulation interface present, every mapped variable exists, has the right causality
+and is a real number (FMI 2 ``Real``, FMI 3 ``Float64``). All problems are collected and
+reported together in one ``FmuMappingError``.
 """
 
 from __future__ import annotations
@@ -42,8 +43,8 @@ from realtime_worker.io import yaml_unique
 from realtime_worker.model.ice import HOT_REFERENCE_K, IceKind, MeasuredIce
 from realtime_worker.model.params import IceParams
 
-# The FMI versions this slot runs (fmpy's FMU2Slave)
-FMI_VERSIONS = ("2.0",)
+# The FMI versions this slot runs (fmpy's FMU2Slave, FMU3Slave) -> the type of a real variable
+FMI_VERSIONS = {"2.0": "Real", "3.0": "Float64"}
 
 
 class FmuMappingError(ValueError):
@@ -146,6 +147,7 @@ def check_model_description(fmu_path: Path, mapping: FmuMapping) -> Any:
     except Exception as exc:  # fmpy raises plain Exception/zip/XML errors for bad files
         raise FmuMappingError(fmu_path, [f"not a readable FMU: {exc}"]) from exc
     problems: list[str] = []
+    real = FMI_VERSIONS.get(md.fmiVersion, "Real")
     if md.fmiVersion not in FMI_VERSIONS:
         problems.append(f"FMI version {md.fmiVersion} is not supported (this slot runs FMI "
                         f"{', '.join(FMI_VERSIONS)})")
@@ -162,8 +164,8 @@ def check_model_description(fmu_path: Path, mapping: FmuMapping) -> Any:
             problems.append(
                 f"{signal}: variable {var!r} has causality {v.causality!r}, needs {causality!r}"
             )
-        if v.type != "Real":
-            problems.append(f"{signal}: variable {var!r} has type {v.type}, needs Real")
+        if v.type != real:
+            problems.append(f"{signal}: variable {var!r} has type {v.type}, needs {real}")
 
     for sig_in, var in mapping.inputs.items():
         need(f"input {sig_in.value}", var, "input")
@@ -177,7 +179,7 @@ def check_model_description(fmu_path: Path, mapping: FmuMapping) -> Any:
 
 
 class FmuIce:
-    """An FMI 2.0 co-simulation engine behind the ICE interface.
+    """An FMI 2.0 or 3.0 co-simulation engine behind the ICE interface.
 
     ``FmuIce(path, mapping, start_time_s=0.0)`` validates, extracts and initialises the FMU;
     ``step(t_s, dt_s, inputs)`` sets the mapped inputs at t_s, advances to t_s + dt_s and
@@ -187,9 +189,11 @@ class FmuIce:
     def __init__(self, path: Path, mapping: FmuMapping, start_time_s: float = 0.0) -> None:
         from fmpy import extract
         from fmpy.fmi2 import FMU2Slave  # type: ignore[import-untyped]
+        from fmpy.fmi3 import FMU3Slave  # type: ignore[import-untyped]
 
         self._path = Path(path)
         md = check_model_description(self._path, mapping)
+        fmi3 = md.fmiVersion == "3.0"
         vr = {v.name: v.valueReference for v in md.modelVariables}
         self._in_signals = tuple(mapping.inputs)
         self._in_vrs = [vr[mapping.inputs[s]] for s in self._in_signals]
@@ -198,18 +202,23 @@ class FmuIce:
         self._unzip_dir = extract(str(self._path))
         self._fmu: Any = None
         try:
-            fmu = FMU2Slave(
-                guid=md.guid,
+            fmu = (FMU3Slave if fmi3 else FMU2Slave)(
+                guid=md.guid,  # FMI 3: the instantiationToken
                 unzipDirectory=self._unzip_dir,
                 modelIdentifier=md.coSimulation.modelIdentifier,
                 instanceName="hevbench_ice",
             )
             fmu.instantiate()
             self._fmu = fmu
-            fmu.setupExperiment(startTime=start_time_s)
-            fmu.enterInitializationMode()
+            self._set = fmu.setFloat64 if fmi3 else fmu.setReal
+            self._get = fmu.getFloat64 if fmi3 else fmu.getReal
+            if fmi3:
+                fmu.enterInitializationMode(startTime=start_time_s)
+            else:
+                fmu.setupExperiment(startTime=start_time_s)
+                fmu.enterInitializationMode()
             if mapping.parameters:
-                fmu.setReal([vr[n] for n in mapping.parameters], list(mapping.parameters.values()))
+                self._set([vr[n] for n in mapping.parameters], list(mapping.parameters.values()))
             fmu.exitInitializationMode()
         except Exception:
             self.close()
@@ -219,9 +228,9 @@ class FmuIce:
         fmu = self._fmu
         if fmu is None:
             raise RuntimeError(f"FMU {self._path} is closed")
-        fmu.setReal(self._in_vrs, [getattr(inputs, s.value) for s in self._in_signals])
+        self._set(self._in_vrs, [getattr(inputs, s.value) for s in self._in_signals])
         fmu.doStep(currentCommunicationPoint=t_s, communicationStepSize=dt_s)
-        got = dict(zip(self._out_signals, fmu.getReal(self._out_vrs), strict=True))
+        got = dict(zip(self._out_signals, self._get(self._out_vrs), strict=True))
         return FmuIceOutputs(
             torque_nm=got[FmuOutput.TORQUE_NM],
             fuel_rate_kg_s=got[FmuOutput.FUEL_RATE_KG_S],

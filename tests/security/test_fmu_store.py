@@ -34,6 +34,37 @@ from tests.thermal.test_fmu_ice import FMU_SOURCE, GOOD  # noqa: E402
 pytestmark = pytest.mark.timeout(240)
 B = REAL_BENCH
 MAPPING = yaml.safe_dump(GOOD)
+# An FMI 3.0 co-simulation toy engine (pythonfmu3): torque = min(demand, full load)
+FMU3_SOURCE = """
+from pythonfmu3 import Fmi3Causality, Fmi3Slave, Fmi3Variability, Float64
+
+
+class ToyEngine3(Fmi3Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.time = 0.0
+        self.speed = 0.0
+        self.trq_req = 0.0
+        self.trq = 0.0
+        self.mf_fuel = 0.0
+        self.full_load = 250.0
+        self.register_variable(Float64("time", causality=Fmi3Causality.independent,
+                                       variability=Fmi3Variability.continuous))
+        self.register_variable(Float64("speed", causality=Fmi3Causality.input))
+        self.register_variable(Float64("trq_req", causality=Fmi3Causality.input))
+        self.register_variable(Float64("trq", causality=Fmi3Causality.output))
+        self.register_variable(Float64("mf_fuel", causality=Fmi3Causality.output))
+        self.register_variable(Float64("full_load", causality=Fmi3Causality.parameter,
+                                       variability=Fmi3Variability.tunable))
+
+    def do_step(self, current_time, step_size):
+        self.trq = min(self.trq_req, self.full_load)
+        self.mf_fuel = max(self.trq * self.speed, 0.0) / (0.3 * 43.0e6)
+        return True
+"""
+MAPPING3 = yaml.safe_dump({"inputs": {"speed_rad_s": "speed", "torque_demand_nm": "trq_req"},
+                           "outputs": {"torque_nm": "trq", "fuel_rate_kg_s": "mf_fuel"},
+                           "parameters": {"full_load": 200.0}})
 
 
 @pytest.fixture(scope="module")
@@ -42,6 +73,15 @@ def toy_fmu(tmp_path_factory: pytest.TempPathFactory) -> bytes:
     src = d / "toy_engine.py"
     src.write_text(FMU_SOURCE)
     return Path(pythonfmu_builder.FmuBuilder.build_FMU(src, dest=d)).read_bytes()
+
+
+@pytest.fixture(scope="module")
+def toy_fmu3(tmp_path_factory: pytest.TempPathFactory) -> bytes:
+    builder = pytest.importorskip("pythonfmu3.builder")
+    d = tmp_path_factory.mktemp("fmu3_store")
+    src = d / "toy_engine3.py"
+    src.write_text(FMU3_SOURCE)
+    return Path(builder.FmuBuilder.build_FMU(src, dest=d)).read_bytes()
 
 
 @pytest.fixture
@@ -220,6 +260,35 @@ def test_unknown_stored_fmu_is_404(backend: Backend) -> None:
     r = b.client.post(f"/api/benches/{B}/runs", headers=b.operator,
                       json={"cycle": "nedc", "ice_model": "fmu", "fmu": "0" * 64})
     assert r.status_code == 404 and "no stored FMU" in r.text, r.text
+
+
+def test_fmi3_co_simulation_is_stored_and_run(backend: Backend, toy_fmu3: bytes) -> None:
+    """FMI 3.0 co-simulation: accepted (its Float64 variables fit the mapping), run by a real
+    worker (data dir of its own) through fmpy's FMI 3 slot; the worker keeps it by its hash."""
+    b = backend
+    r = upload(b, toy_fmu3, MAPPING3, name=None)
+    assert r.status_code == 201, r.text
+    item = r.json()
+    assert (item["fmi_version"], item["name"]) == ("3.0", "ToyEngine3")
+    wrong = MAPPING3.replace("trq_req", "time")  # an independent variable, not an input
+    problems = upload(b, toy_fmu3, wrong).json()["detail"]["problems"]
+    assert any("'time' has causality 'independent', needs 'input'" in p for p in problems)
+    b.start_real_worker()
+    b.upload_cycle("short8", short_cycle_csv(8))
+    r = b.client.post(f"/api/benches/{B}/runs", headers=b.operator,
+                      json={"cycle": "short8", "vehicle": "golf_gte_p2", "ice_model": "fmu",
+                            "fmu": item["sha256"], "pace": "accelerated", "speed_factor": 4.0})
+    assert r.status_code == 201, r.text
+    run_id = r.json()["id"]
+    try:
+        run = wait_for(lambda: (d := b.client.get(f"/api/runs/{run_id}",
+                                                  headers=b.viewer).json())
+                       ["status"] == "finished" and d["results"] and d, 90.0, "run finished")
+    except AssertionError:
+        raise AssertionError(b.worker_log.read_text(errors="replace")) from None
+    assert run["results"]["fmu_step"]["steps"] > 1000
+    copy = b.worker_data_dir(B) / "fmus" / f"{item['sha256']}.fmu"
+    assert copy.read_bytes() == toy_fmu3
 
 
 def test_run_with_a_stored_fmu_on_a_worker_with_a_private_disk(tmp_path: Path,
