@@ -29,6 +29,7 @@ from backend.db import Database
 from backend.deps import RateLimiter, Services
 from backend.fleet import Fleet
 from backend.http_guard import OriginCheck, SecurityHeaders, redact_server_logs
+from backend.fmu_store import FmuStore
 from backend.limits import BodyLimit
 from backend.link import BenchLink
 from backend.live import LiveHub
@@ -38,6 +39,7 @@ from backend.routers import (
     auth,
     benches,
     cycles,
+    fmus,
     health,
     live,
     params,
@@ -50,6 +52,7 @@ from backend.run_copies import RunCopies
 from backend.security import FIRST_USER, bootstrap_first_user, first_login_message
 from backend.settings import Settings, check_bind
 from realtime_worker.io.zenoh_config import ZenohSettings
+from realtime_worker import contract as c
 
 log = logging.getLogger("hevbench.backend")
 FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend"
@@ -132,6 +135,7 @@ def create_app(settings: Settings, link: BenchLink | None = None,
         svc = Services(settings=settings, repo=repo, link=the_link, fleet=fleet, hub=hub,
                        copies=copies,
                        cycles=CycleStore(settings.cycles_dir, settings.uploads_dir),
+                       fmus=FmuStore(settings.fmus_dir, settings.fmu_platform),
                        limiter=RateLimiter(settings.command_rate_per_s, settings.command_burst),
                        bridge=bridge, login=LoginGuard(settings))
         svc.first_login_url = bootstrap_first_user(repo, settings)
@@ -179,10 +183,13 @@ def create_app(settings: Settings, link: BenchLink | None = None,
                             content={"detail": json_safe(jsonable_encoder(exc.errors()))})
 
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes,
-                       upload_bytes=settings.max_upload_bytes, upload_paths=("/api/cycles",))
+                       uploads={"/api/cycles": settings.max_upload_bytes,
+                                # the FMU and its mapping YAML
+                                "/api/fmus": settings.fmu_max_bytes + c.MAX_FMU_MAPPING_BYTES})
     app.add_middleware(OriginCheck, settings=settings)
     app.add_middleware(SecurityHeaders)
-    for module in (health, auth, benches, params, cycles, vehicles, runs, runspec, live, ui):
+    for module in (health, auth, benches, params, cycles, fmus, vehicles, runs, runspec, live,
+                   ui):
         app.include_router(module.router)
     # The operator console (plain static files, no build step) at /, after the API routes.
     if FRONTEND_DIR.is_dir():
