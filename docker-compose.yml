@@ -43,12 +43,10 @@ services:
       HEVBENCH_DATABASE_PATH: /app/data/hevbench.sqlite3
       HEVBENCH_ZENOH_CONNECT: '["tcp/zenoh:7447"]'
       HEVBENCH_ZENOH_LISTEN: '["tcp/0.0.0.0:7450"]'
-      HEVBENCH_RERUN_BIND: 0.0.0.0
     ports:
-      - "127.0.0.1:8000:8000"   # console + API (+ the Rerun web viewer, relayed at /api/viewer/web/)
-      - "127.0.0.1:9876:9876"   # Rerun gRPC proxy: the viewer in the browser streams from it
-    # Rerun's own web port (9090) stays unpublished: served directly, the viewer page calls
-    # rerun.io analytics, GitHub and Google Fonts; the backend's relay blocks that (CSP).
+      - "127.0.0.1:8000:8000"   # console + API + the Rerun viewer's page and stream (relayed)
+    # Rerun (gRPC proxy 9876, web 9090) listens on the container's loopback only: browsers get
+    # its page and live stream through the backend, with their session.
     depends_on:
       zenoh:
         condition: service_healthy

@@ -39,6 +39,7 @@ from backend.routers import (
     health,
     live,
     params,
+    rerun_proxy,
     runs,
     runspec,
     ui,
@@ -177,7 +178,8 @@ def create_app(settings: Settings, link: BenchLink | None = None,
 
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes,
                        upload_bytes=settings.max_upload_bytes, upload_paths=("/api/cycles",))
-    for module in (health, auth, benches, params, cycles, vehicles, runs, runspec, live, ui):
+    for module in (health, auth, benches, params, cycles, vehicles, runs, runspec, live, ui,
+                   rerun_proxy):
         app.include_router(module.router)
     # The operator console (plain static files, no build step) at /, after the API routes.
     if FRONTEND_DIR.is_dir():

@@ -94,8 +94,13 @@ def _resolve(svc: Services, token: str | None) -> User | None:
     return svc.repo.session_user(hash_token(token))
 
 
+def request_user(request: Request, svc: Services) -> User | None:
+    """The user of the request's session or bearer token; None when there is none (any more)."""
+    return _resolve(svc, _token_from(request.headers, request.cookies, {}))
+
+
 def current_user(request: Request, svc: ServicesDep) -> User:
-    user = _resolve(svc, _token_from(request.headers, request.cookies, {}))
+    user = request_user(request, svc)
     if user is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "not logged in",
                             headers={"WWW-Authenticate": "Bearer"})

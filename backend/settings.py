@@ -38,7 +38,8 @@ class Settings(BaseSettings):
     rpc_timeout_s: float = Field(default=2.0, gt=0)
     # A bench with no liveliness token or no status for this long is offline.
     bench_stale_s: float = Field(default=1.5, gt=0)
-    # Rerun server + web viewer: its own process, bound to loopback.
+    # Rerun server + web viewer: its own process, on loopback only (check_bind); browsers
+    # reach both through the backend (routers/ui.py, routers/rerun_proxy.py).
     rerun_enabled: bool = True
     rerun_bind: str = "127.0.0.1"
     rerun_web_port: int = Field(default=9090, ge=0, le=65535)
@@ -102,4 +103,10 @@ def check_bind(settings: Settings) -> None:
             f"refusing to bind {settings.host}:{settings.port}: auth is disabled "
             "(HEVBENCH_AUTH_DISABLED=true) and the host is not loopback; enable auth or "
             "bind 127.0.0.1"
+        )
+    if settings.rerun_enabled and not is_loopback(settings.rerun_bind):
+        raise BindRefused(
+            f"refusing to bind Rerun to {settings.rerun_bind}: its gRPC proxy has no "
+            "authentication; keep HEVBENCH_RERUN_BIND on loopback (remote viewers reach it "
+            "through the backend, with their session)"
         )

@@ -5,9 +5,10 @@ acknowledgement (repository + live hub, so every open console sees it); no worke
 (acknowledging does not clear the worker's alarm).
 
 The web viewer is relayed at /api/viewer/web/ with a Content-Security-Policy that lets it talk
-only to this origin and the local Rerun gRPC proxy: served straight from Rerun's port it
-fetches a web font, a GitHub release check, an examples manifest and sends analytics to
-rerun.io from the operator's browser (seen in tests/ui), which offline benches must not do.
+only to this origin (its live stream comes through the backend too: routers/rerun_proxy.py):
+served straight from Rerun's port it fetches a web font, a GitHub release check, an examples
+manifest and sends analytics to rerun.io from the operator's browser (seen in tests/ui),
+which offline benches must not do.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import time
 from typing import Annotated
 
 import httpx
-from fastapi import APIRouter, HTTPException, Path, Request, Response, status
+from fastapi import APIRouter, HTTPException, Path, Response, status
 from pydantic import BaseModel, Field
 
 from backend.deps import Operator, ServicesDep, Viewer, checked_name
@@ -28,31 +29,25 @@ router = APIRouter(prefix="/api", tags=["ui"])
 
 class ViewerOut(BaseModel):
     enabled: bool
+    # The viewer page; the console appends `&url=` the stream or file to open
+    # (`rerun+<its own origin>/proxy` for the live view).
     web_url: str | None
-    grpc_url: str | None
 
 
 class AckIn(Strict):
     name: str = Field(min_length=1, max_length=200)
 
 
-def public_url(url: str, browser_host: str | None) -> str:
-    """Rerun bound to all interfaces (in a container) is reached at the host the browser used."""
-    if not browser_host:
-        return url
-    return url.replace("//0.0.0.0:", f"//{browser_host}:").replace("//[::]:", f"//{browser_host}:")
+# persist=false: the viewer starts from the recording's layout, not a stored one;
+# hide_welcome_screen: no page advertising Rerun and fetching its examples from the internet.
+VIEWER_PAGE = "/api/viewer/web/index.html?persist=false&hide_welcome_screen"
 
 
 @router.get("/viewer", response_model=ViewerOut)
-def viewer(request: Request, _: Viewer, svc: ServicesDep) -> ViewerOut:
-    s = svc.settings
-    if not s.rerun_enabled:
-        return ViewerOut(enabled=False, web_url=None, grpc_url=None)
-    grpc = public_url(s.rerun_grpc_url, request.url.hostname)
-    # persist=false: the viewer starts from the recording's layout, not a stored one
-    return ViewerOut(enabled=True,
-                     web_url=f"/api/viewer/web/index.html?url={grpc}&persist=false",
-                     grpc_url=grpc)
+def viewer(_: Viewer, svc: ServicesDep) -> ViewerOut:
+    if not svc.settings.rerun_enabled:
+        return ViewerOut(enabled=False, web_url=None)
+    return ViewerOut(enabled=True, web_url=VIEWER_PAGE)
 
 
 _EXTERNAL_LINK = re.compile(rb"<link[^>]+href=[\"']https?://[^>]*>", re.IGNORECASE)
@@ -60,15 +55,15 @@ _EXTERNAL_LINK = re.compile(rb"<link[^>]+href=[\"']https?://[^>]*>", re.IGNORECA
 _cache: dict[str, tuple[bytes, str]] = {}
 
 
-def viewer_csp(grpc_url: str) -> str:
-    grpc_origin = grpc_url.removeprefix("rerun+").split("/proxy", 1)[0]
-    return ("default-src 'self'; script-src 'self' 'unsafe-inline' 'wasm-unsafe-eval'; "
-            "style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; font-src 'self' data:; "
-            f"connect-src 'self' {grpc_origin}; worker-src 'self' blob:; frame-ancestors 'self'")
+# wasm + its blob workers; every connection to this origin (the page, its stream, replay files).
+VIEWER_CSP = ("default-src 'self'; script-src 'self' 'unsafe-inline' 'wasm-unsafe-eval'; "
+              "style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; "
+              "font-src 'self' data:; connect-src 'self'; worker-src 'self' blob:; "
+              "frame-ancestors 'self'")
 
 
 @router.get("/viewer/web/{path:path}", include_in_schema=False)
-async def viewer_files(path: str, request: Request, _: Viewer, svc: ServicesDep) -> Response:
+async def viewer_files(path: str, _: Viewer, svc: ServicesDep) -> Response:
     s = svc.settings
     if not s.rerun_enabled:
         raise HTTPException(status.HTTP_404_NOT_FOUND, "the Rerun viewer is disabled")
@@ -90,9 +85,8 @@ async def viewer_files(path: str, request: Request, _: Viewer, svc: ServicesDep)
             body = _EXTERNAL_LINK.sub(b"", body)
         _cache[path] = (body, r.headers.get("content-type", "application/octet-stream"))
     body, media_type = _cache[path]
-    grpc = public_url(s.rerun_grpc_url, request.url.hostname)
     return Response(body, media_type=media_type,
-                    headers={"Content-Security-Policy": viewer_csp(grpc),
+                    headers={"Content-Security-Policy": VIEWER_CSP,
                              "Cache-Control": "private, max-age=3600"})
 
 

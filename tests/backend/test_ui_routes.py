@@ -4,9 +4,8 @@ alarm acknowledgement (stored and pushed to live clients)."""
 from __future__ import annotations
 
 import csv
-from pathlib import Path
 
-from backend.routers.ui import _EXTERNAL_LINK, public_url, viewer_csp
+from backend.routers.ui import _EXTERNAL_LINK, VIEWER_CSP
 from tests.backend.conftest import REPO, Backend
 
 
@@ -41,13 +40,9 @@ def test_uploaded_cycle_trace(backend: Backend) -> None:
     assert body["time_s"] == [0, 1, 2, 3, 4] and body["speed_kmh"] == [0, 10, 15, 10, 0]
 
 
-def test_viewer_url(backend: Backend, tmp_path: Path) -> None:
+def test_viewer_url(backend: Backend) -> None:
     body = backend.client.get("/api/viewer", headers=backend.viewer).json()
-    assert body == {"enabled": False, "web_url": None, "grpc_url": None}  # rerun off here
-    url = "http://0.0.0.0:9090/?url=rerun+http://0.0.0.0:9876/proxy"
-    assert public_url(url, "bench-pc") == \
-        "http://bench-pc:9090/?url=rerun+http://bench-pc:9876/proxy"
-    assert public_url("http://127.0.0.1:9090/", "bench-pc") == "http://127.0.0.1:9090/"
+    assert body == {"enabled": False, "web_url": None}  # rerun off here
 
 
 def test_alarm_ack_recorded_and_live(backend: Backend) -> None:
@@ -71,8 +66,8 @@ def test_alarm_ack_recorded_and_live(backend: Backend) -> None:
 
 
 def test_viewer_relay_locks_the_viewer_to_local_hosts(backend: Backend) -> None:
-    csp = viewer_csp("rerun+http://127.0.0.1:9876/proxy")
-    assert "connect-src 'self' http://127.0.0.1:9876;" in csp and "default-src 'self'" in csp
+    # its stream comes through the backend too (routers/rerun_proxy.py): this origin only
+    assert "connect-src 'self';" in VIEWER_CSP and "default-src 'self'" in VIEWER_CSP
     html = (b'<head><link rel="stylesheet" href="https://fonts.example.org/css?f=Inter">'
             b'<link rel="icon" href="./favicon.svg"></head>')
     assert _EXTERNAL_LINK.sub(b"", html) == b'<head><link rel="icon" href="./favicon.svg"></head>'

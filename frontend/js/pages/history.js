@@ -7,6 +7,7 @@
 import { get, post } from "../api.js";
 import { field, fmt, fmtTime, h, toast } from "../ui.js";
 import { duration, paceText } from "../units.js";
+import { viewerSrc } from "../console/viewer.js";
 
 const MAX_COMPARE = 8;
 const STATUSES = ["", "starting", "running", "paused", "stopping", "finished", "aborted", "failed"];
@@ -189,7 +190,7 @@ export async function render(root, ctx) {
         const why = await probe.json().then((b) => b.detail, () => probe.statusText);
         throw new Error(`the viewer cannot load the file (HTTP ${probe.status}: ${why})`);
       }
-      const src = `/api/viewer/web/index.html?url=${encodeURIComponent(rrd)}&persist=false`;
+      const src = viewerSrc(viewer, rrd);
       viewerBox.replaceChildren(h("h2", {}, `Recording of ${run.id}`),
         h("iframe", { id: "replay-viewer", class: "replay", title: `Rerun viewer: recording of ${run.id}`, src }),
         h("a", { href: src, target: "_blank", rel: "noopener", class: "viewer-link" }, "Open it in its own tab"),
