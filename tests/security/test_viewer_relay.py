@@ -20,7 +20,7 @@ import httpx
 import pytest
 import rerun as rr
 import uvicorn
-import yaml  # type: ignore[import-untyped]
+import yaml
 
 from backend.app import create_app
 from backend.repos import Role
