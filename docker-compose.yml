@@ -69,17 +69,13 @@ services:
       HEVBENCH_ZENOH_MODE: client
       HEVBENCH_ZENOH_CONNECT: '["tcp/zenoh:7447"]'
       HEVBENCH_ZENOH_IDENTITY: /app/zenoh
-      HEVBENCH_RERUN_BIND: 0.0.0.0
-      HEVBENCH_RERUN_GRPC_PORT: "9876"
-      HEVBENCH_RERUN_WEB_PORT: "9090"
     volumes:
       - backend-data:/app/data
       - {<<: *identity, volume: {subpath: backend}}
     ports:
-      - "127.0.0.1:8000:8000"   # console + API (+ the Rerun web viewer, relayed at /api/viewer/web/)
-      - "127.0.0.1:9876:9876"   # Rerun gRPC proxy: the viewer in the browser streams from it
-    # Rerun's own web port (9090) stays unpublished: served directly, the viewer page calls
-    # rerun.io analytics, GitHub and Google Fonts; the backend's relay blocks that (CSP).
+      - "127.0.0.1:8000:8000"   # console + API + the Rerun viewer's page and stream (relayed)
+    # Rerun (gRPC proxy 9876, web 9090) listens on the container's loopback only: browsers get
+    # its page and live stream through the backend, with their session.
     depends_on:
       zenoh:
         condition: service_healthy

@@ -43,6 +43,7 @@ from backend.routers import (
     health,
     live,
     params,
+    rerun_proxy,
     runs,
     runspec,
     ui,
@@ -189,7 +190,7 @@ def create_app(settings: Settings, link: BenchLink | None = None,
     app.add_middleware(OriginCheck, settings=settings)
     app.add_middleware(SecurityHeaders)
     for module in (health, auth, benches, params, cycles, fmus, vehicles, runs, runspec, live,
-                   ui):
+                   ui, rerun_proxy):
         app.include_router(module.router)
     # The operator console (plain static files, no build step) at /, after the API routes.
     if FRONTEND_DIR.is_dir():
