@@ -19,6 +19,11 @@ Policy, enforced whatever a file says:
 - ``listen``, ``connect``, ``mode``, ``scouting``, ``transport/auth``, ``transport/link/tls``
   and ``access_control`` are typed fields, not free ``overrides``.
 
+Modes: ``peer`` (default: the backend alone, workers connecting to it), ``client`` (of a site
+router: with a router, backend and workers are its clients, since peers behind a router do not
+see each other without gossip) and ``router`` (a Python session that routes, as the site router
+does in tests).
+
 Worker fallback (how a worker runs alone): the worker opens in peer mode with BOTH its connect
 endpoint (the backend, ``tcp/127.0.0.1:7447``) and its own explicit listen endpoint
 (``tcp/127.0.0.1:7448`` by default; one port per bench). ``connect/exit_on_failure`` is false, so
