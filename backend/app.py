@@ -28,8 +28,8 @@ from backend.cycles_store import CycleStore
 from backend.db import Database
 from backend.deps import RateLimiter, Services
 from backend.fleet import Fleet
-from backend.http_guard import OriginCheck, SecurityHeaders, redact_server_logs
 from backend.fmu_store import FmuStore
+from backend.http_guard import OriginCheck, SecurityHeaders, redact_server_logs
 from backend.limits import BodyLimit
 from backend.link import BenchLink
 from backend.live import LiveHub
@@ -52,8 +52,8 @@ from backend.routers import (
 from backend.run_copies import RunCopies
 from backend.security import FIRST_USER, bootstrap_first_user, first_login_message
 from backend.settings import Settings, check_bind
-from realtime_worker.io.zenoh_config import ZenohSettings
 from realtime_worker import contract as c
+from realtime_worker.io.zenoh_config import ZenohSettings
 
 log = logging.getLogger("hevbench.backend")
 FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend"
