@@ -135,8 +135,12 @@ class WorkerCommands:
                   if e.checked_as is not None and state in e.states]
             return f"cannot {method.value}: run is {state.value} " \
                    f"(allowed: {', '.join(ok) or 'none'})"
-        if method is c.RpcMethod.START and self._shutdown:
-            return "cannot start: worker is shutting down"
+        if method is c.RpcMethod.START:
+            if self._shutdown:
+                return "cannot start: worker is shutting down"
+            low = self.health.start_problem()  # the status says it too: Start shows why not
+            if low:
+                return f"cannot start: {low}"
         return ""
 
     def availability(self) -> tuple[tuple[c.RpcMethod, ...], dict[c.RpcMethod, str]]:
@@ -212,9 +216,6 @@ class WorkerCommands:
             return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: pace {args.spec.pace.value} "
                                  f"is refused on hardware bench {self.cfg.bench}; a real engine "
                                  "and dyno run in real time only")
-        low = self.health.start_problem()
-        if low:
-            return c.reply_error(c.ErrorCode.REFUSED, f"cannot start: {low}")
         try:
             r = build_run(self.cfg, args, self.runs_dir, self.edits.store, self.edits.overrides)
         except BadStartRequest as exc:  # e.g. the uploaded cycle's CSV: nothing changed

@@ -124,6 +124,10 @@ def test_a_start_below_the_free_space_floor_is_refused(tmp_path: Path) -> None:
         assert rep.error.code is c.ErrorCode.REFUSED
         assert "storage.min_free_start_mb" in rep.error.message, rep.error.message
         assert "MiB free for" in rep.error.message
+        # the status says so too (the console's Start button shows the reason)
+        st = rig.col.last_status()
+        assert st is not None and any("storage.min_free_start_mb" in why
+                                      for why in st.refused.values()), st
         assert not (rig.data_dir / "runs").exists() or not any((rig.data_dir / "runs").iterdir())
         assert rig.worker.proc is not None and rig.worker.proc.poll() is None
 
