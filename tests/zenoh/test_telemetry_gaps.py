@@ -16,6 +16,7 @@ from realtime_worker.runtime.transport import WorkerTransport
 from .conftest import SCHEMA, wait_until, worker_settings
 
 ROW = np.array([1.0, 0.5, 100.0])
+BOOT_A, BOOT_B = "aaaaaaaaaaaaaaaa", "bbbbbbbbbbbbbbbb"
 
 
 def _batch(stream: str, seq: int) -> bytes:
@@ -27,18 +28,25 @@ def test_gaps_in_published_seq_are_counted(link: ZenohLink, backend_port: int) -
     s = zenoh.open(build_config(worker_settings(backend_port)))
     try:
         wait_until(lambda: len(s.info.peers_zid()) > 0, 5, "connected")
+        # the backend takes telemetry only from the boot of the bench's newest token
+        token = s.liveliness().declare_token(c.alive_key("g1", BOOT_A))
+        wait_until(lambda: link.benches().get("g1") is not None, 5, "g1 alive")
         pub = s.declare_publisher(c.telemetry_key("g1"),
                                   congestion_control=zenoh.CongestionControl.BLOCK)
         for seq in (0, 1, 3, 4, 8):  # 2, 5, 6, 7 missing
-            pub.put(_batch("streamA", seq))
+            pub.put(_batch(BOOT_A, seq))
         wait_until(lambda: link.benches().get("g1") is not None
                    and link.benches()["g1"].telemetry_received == 5, 5, "5 batches")
         assert link.benches()["g1"].telemetry_missed == 4
-        for seq in (0, 1):  # a restarted worker: new stream, counting starts afresh
-            pub.put(_batch("streamB", seq))
+        token.undeclare()  # a restarted worker: new boot and stream, counting starts afresh
+        token = s.liveliness().declare_token(c.alive_key("g1", BOOT_B))
+        wait_until(lambda: link.benches()["g1"].boot == BOOT_B, 5, "g1's new boot")
+        for seq in (0, 1):
+            pub.put(_batch(BOOT_B, seq))
         wait_until(lambda: link.benches()["g1"].telemetry_received == 7, 5, "7 batches")
         assert link.benches()["g1"].telemetry_missed == 4
         pub.undeclare()
+        token.undeclare()
     finally:
         s.close()
 
