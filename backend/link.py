@@ -46,6 +46,9 @@ class BenchLink(Protocol):
 
     def benches(self) -> Mapping[str, Any]: ...
 
+    @property
+    def stats(self) -> Any: ...  # counters with ``untrusted`` and ``replayed`` (messages dropped)
+
 
 def as_dict(obj: Any) -> dict[str, Any]:
     """Contract payloads may be dataclasses, pydantic models or plain dicts: read them alike."""

@@ -25,6 +25,10 @@ class Health(BaseModel):
     # answer carrying it (a stale backend from an earlier start has another one).
     boot_id: str = ""
     pid: int = 0
+    # zenoh messages dropped as not the worker's (backend/zenoh_link.py, docs/security/trust.md):
+    # no token / another boot, and a seq taken before (replayed or stale)
+    zenoh_untrusted: int = 0
+    zenoh_replayed: int = 0
 
 
 class LoginIn(Strict):

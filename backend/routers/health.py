@@ -17,5 +17,7 @@ def health(svc: ServicesDep) -> Health:
     version = svc.repo.db.connect().execute(
         "SELECT MAX(version) FROM schema_migrations").fetchone()[0]
     alive = sum(1 for v in svc.fleet.views() if v.alive)
+    stats = svc.link.stats
     return Health(status="ok", schema_version=int(version or 0), benches_alive=alive,
-                  boot_id=svc.settings.boot_id, pid=os.getpid())
+                  boot_id=svc.settings.boot_id, pid=os.getpid(),
+                  zenoh_untrusted=stats.untrusted, zenoh_replayed=stats.replayed)

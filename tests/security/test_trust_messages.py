@@ -80,8 +80,8 @@ def test_forged_and_replayed_status_and_events_change_nothing(tmp_path: Path) ->
         assert not [a for a in detail["alarms"] if a["name"] == "battery_thermal_runaway"]
         assert sum(e["message"] == text for e in detail["events"]) == stored
 
-        stats = b.client.app.state.services.link.stats
-        assert stats.untrusted >= 2 and stats.replayed >= 6, stats
+        health = b.client.get("/api/health").json()
+        assert health["zenoh_untrusted"] >= 2 and health["zenoh_replayed"] >= 6, health
         # the genuine worker still drives the run
         assert b.client.post(f"/api/benches/{B}/abort", headers=b.operator).status_code == 200
         wait_for(lambda: run_of(b, run_id)["status"] == "aborted", 15.0, "aborted by otto")
