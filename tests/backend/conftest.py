@@ -88,12 +88,13 @@ class Backend:
         over zenoh only (``backend/run_copies.py``)."""
         return Path(self.settings.data_dir).parent / f"worker-{bench}-data"
 
-    def start_real_worker(self, max_s: float = 120.0,
-                          realtime: bool = False) -> subprocess.Popen[bytes]:
+    def start_real_worker(self, max_s: float = 120.0, realtime: bool = False,
+                          up_s: float = 30.0) -> subprocess.Popen[bytes]:
         """The real worker on the virtual bench: its YAML with random loopback ports, a data
         dir of its own and no SCHED_FIFO/affinity/mlockall (shared 2-core machine), unless
         `realtime` (benchmarks: the YAML's own SCHED_FIFO + CPU affinity, as deployed).
-        `max_s` bounds its lifetime, so it stops by itself whatever happens to the test."""
+        `max_s` bounds its lifetime, so it stops by itself whatever happens to the test;
+        `up_s`: how long it may take to come up."""
         cfg = yaml.safe_load((REPO / "configs/benches/virtual.yaml").read_text())
         cfg["link"]["channel"] = f"be-{os.getpid()}-{self.zenoh_port}-{len(self.procs)}"
         cfg["zenoh"] = {"connect": [f"tcp/127.0.0.1:{self.zenoh_port}"],
@@ -113,7 +114,7 @@ class Backend:
                 stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONPATH": str(REPO)})
         self.procs.append(proc)
         try:
-            wait_for(lambda: self.bench(REAL_BENCH).get("alive"), 30.0, "real worker alive")
+            wait_for(lambda: self.bench(REAL_BENCH).get("alive"), up_s, "real worker alive")
         except AssertionError:
             raise AssertionError("real worker did not come up:\n"
                                  + self.worker_log.read_text(errors="replace")) from None

@@ -25,7 +25,7 @@ from tests.security.trust_stack import (
     start_run,
 )
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = pytest.mark.timeout(300)
 
 
 def _capture(session: Any, key: str) -> list[bytes]:

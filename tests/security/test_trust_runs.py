@@ -16,7 +16,7 @@ from tests.backend.conftest import Backend, short_cycle_csv
 from tests.helpers import wait_for
 from tests.security.trust_stack import B, real_stack, run_of, start_run
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = pytest.mark.timeout(300)
 # Offline pace: no deadline for the loop to miss, so a stall is only the backend's problem.
 OFFLINE_RUN = {"cycle": "wltc_class3b", "vehicle": "golf_gte_p2", "pace": "offline"}
 

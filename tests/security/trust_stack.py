@@ -31,7 +31,8 @@ def real_stack(tmp_path: Path, **settings: Any) -> Iterator[Backend]:
     with TestClient(create_app(config)) as client:
         b = Backend(client, config, port)
         try:
-            b.start_real_worker()
+            # up to 90 s to come up: its start took 27 s on this shared machine under load
+            b.start_real_worker(max_s=240.0, up_s=90.0)
             yield b
         finally:
             b.stop_workers()
