@@ -379,7 +379,6 @@ class Fleet:
                         "ignored", bench, boot or "?", run.id, status.get("state"),
                         run.status, run.status_reason)
             return
-        self.repo.recover_run(run.id, new)
         text = f"run {status.get('state')} again: worker boot {boot} reports it"
         if run.started_by:
             replaced = self.locks.give(bench, run.started_by)
@@ -387,6 +386,7 @@ class Fleet:
                 f" (was {replaced.owner}'s)" if replaced is not None else "")
         log.warning("bench %s: %s", bench, text)
         self.repo.add_event(bench, run.id, "worker_back", text, status.get("t_s"))
+        self.repo.recover_run(run.id, new)  # last: whoever sees it active finds the rest
         self.hub.add_event(bench, {"kind": "worker_back", "message": text, "run_id": run.id,
                                    "t_s": status.get("t_s")})
 
