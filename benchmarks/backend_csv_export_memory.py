@@ -6,6 +6,7 @@ Real parts: an MDF4 written by the worker's Recorder (1 kHz, `--channels` float 
 its own child process and reports its peak RSS (`ru_maxrss`), minus the child's RSS before
 it opened the recording.
 Run: PYTHONPATH=. python benchmarks/backend_csv_export_memory.py [--seconds 300] [--channels 30]
+     [--recording data/runs/<run_id>/recording.mf4]  (an existing recording instead)
 """
 
 from __future__ import annotations
@@ -75,21 +76,26 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=300.0)
     ap.add_argument("--channels", type=int, default=30)
+    ap.add_argument("--recording", type=Path, help="measure this MDF4 instead of a new one")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         child(args.child[0], Path(args.child[1]), Path(args.child[2]))
         return
     with tempfile.TemporaryDirectory(prefix="hevbench-csvmem-") as tmp:
-        mf4 = record(Path(tmp) / "run", args.seconds, args.channels)
-        print(f"recording: {args.seconds:g} s at 1 kHz, {args.channels} channels, "
-              f"{mf4.stat().st_size / 1e6:.0f} MB MDF4")
+        mf4 = args.recording or record(Path(tmp) / "run", args.seconds, args.channels)
+        from backend.traces import recording_info
+
+        info = recording_info(mf4)
+        seconds = info.duration_s
+        print(f"recording: {seconds:g} s at {1 / info.dt_s:g} Hz, {len(info.channels)} "
+              f"channels, {mf4.stat().st_size / 1e6:.0f} MB MDF4")
         for kind in ("whole", "chunked"):
             out = Path(tmp) / f"{kind}.csv"
             mb = float(subprocess.run([sys.executable, __file__, "--child", kind, str(mf4),
                                        str(out)], check=True, capture_output=True,
                                       text=True).stdout.split()[-1])
-            print(f"{kind:8s} export: peak +{mb:.0f} MB ({mb / args.seconds:.2f} MB per "
+            print(f"{kind:8s} export: peak +{mb:.0f} MB ({mb / seconds:.2f} MB per "
                   f"recorded s), CSV {out.stat().st_size / 1e6:.0f} MB")
 
 

@@ -53,10 +53,8 @@ DECIMATION = ("per bucket of 1/rate_hz s of model time: mean, min and max of the
               "samples, stamped with the bucket's first sample; null: NaN in the bucket")
 # Decimated CSV: buckets x channels at most (~160 MB of means); the full-rate export has all
 MAX_CSV_VALUES = 20_000_000
-# Samples read at once for the full-rate CSV (asammdf's chunk size); rows of the decimated
-# CSV formatted at once.
-CSV_CHUNK_BYTES = 16 << 20
-CSV_CHUNK_ROWS = 20_000
+# Values (rows x channels) read and formatted at once by the CSV exports.
+CSV_CHUNK_VALUES = 500_000
 REPLAY_LINK_TTL_S = 15 * 60.0  # long enough to open and reload the viewer a few times
 
 
@@ -150,20 +148,30 @@ def write_csv(mdf_path: Path, out: Path) -> None:
     The first column is `time_s [s]`, the MDF4 master (row index x dt_s); the model's own
     `time_s` channel is left out: a row is recorded at every model step, so it holds the same
     values (before, the file started with `time_s,time_s`). State channels (hev_mode, ...) are
-    written as their numbers, not the MDF4's value-to-text names. The rows are read and
-    written `CSV_CHUNK_BYTES` of samples at a time, so memory stays bounded whatever the
-    recording's length (benchmarks/backend_csv_export_memory.py)."""
+    written as their numbers, not the MDF4's value-to-text names. Rows are read and written
+    `CSV_CHUNK_VALUES` samples at a time (the worker records one channel group), so memory
+    stays bounded whatever the recording's length (benchmarks/backend_csv_export_memory.py)."""
+    import pandas as pd
     from asammdf import MDF  # heavy import, only when exporting
 
     tmp = out.with_suffix(".csv.part")
     with MDF(mdf_path) as mdf, open(tmp, "w", newline="") as f:
-        units = {ch.name: ch.unit for group in mdf.groups for ch in group.channels}
-        for i, frame in enumerate(mdf.iter_to_dataframe(time_as_date=False, raw=True,
-                                                        chunk_ram_size=CSV_CHUNK_BYTES)):
-            frame = frame.drop(columns=[c for c in frame.columns if c == TIME_COLUMN])
-            frame.columns = [f"{c} [{units[c]}]" if units.get(c) else str(c)
-                             for c in frame.columns]
-            frame.to_csv(f, header=i == 0, index_label=f"{TIME_COLUMN} [s]",
+        group = mdf.groups[0]
+        master = mdf.masters_db.get(0)
+        channels = [ch for i, ch in enumerate(group.channels)
+                    if i != master and ch.name != TIME_COLUMN]
+        names = [ch.name for ch in channels]
+        header = [f"{ch.name} [{ch.unit}]" if ch.unit else ch.name for ch in channels]
+        rows = int(group.channel_group.cycles_nr)
+        step = max(1, CSV_CHUNK_VALUES // max(len(names), 1))
+        for offset in range(0, max(rows, 1), step):
+            t = mdf.get_master(0, record_offset=offset, record_count=step)
+            signals = mdf.select(names, record_offset=offset, record_count=step, raw=True,
+                                 copy_master=False) if rows else []
+            values = {h: s.samples for h, s in zip(header, signals, strict=True)} if rows \
+                else dict.fromkeys(header, ())
+            frame = pd.DataFrame(values, index=pd.Index(t), columns=header)
+            frame.to_csv(f, header=offset == 0, index_label=f"{TIME_COLUMN} [s]",
                          float_format=CSV_FLOAT_FORMAT)
     tmp.replace(out)
 
@@ -240,10 +248,12 @@ def _decimated_csv(run_id: str, path: Path, rate_hz: float) -> Response:
     frame = pd.DataFrame({f"{n} [{units[n]}]" if units.get(n) else n: d.stats["mean"][n]
                           for n in d.channels}, index=pd.Index(d.time_s))
 
+    step = max(1, CSV_CHUNK_VALUES // max(len(d.channels), 1))
+
     def text() -> Iterator[str]:
-        for start in range(0, max(len(frame), 1), CSV_CHUNK_ROWS):
+        for start in range(0, max(len(frame), 1), step):
             buf = io.StringIO()
-            frame.iloc[start:start + CSV_CHUNK_ROWS].to_csv(
+            frame.iloc[start:start + step].to_csv(
                 buf, header=start == 0, index_label=f"{TIME_COLUMN} [s]",
                 float_format=CSV_FLOAT_FORMAT)
             yield buf.getvalue()

@@ -143,7 +143,7 @@ def test_all_errors_collected_and_message_names_file(tmp_path: Path) -> None:
     lines = [ln for ln, _ in ei.value.errors]
     assert lines == [3, 4, 5, 6]
     msg = str(ei.value)
-    assert f"{p} line 3: speed_kmh: 'x' is not a number" in msg
+    assert f"{p} line 3: speed_kmh: the value is not a number" in msg  # a file: not quoted
     assert f"{p} line 6: impossible acceleration" in msg
 
 

@@ -62,10 +62,7 @@ def _whole(mf4: Path) -> bytes:
 def test_full_rate_csv_is_written_in_chunks_and_identical(
         backend: Backend, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: F811
     mf4 = _recorded_run(backend, "run-stream")
-    monkeypatch.setattr(runs, "CSV_CHUNK_BYTES", 1 << 20)  # ~30,000 rows: several chunks
-    with MDF(mf4) as mdf:
-        chunks = sum(1 for _ in mdf.iter_to_dataframe(raw=True, chunk_ram_size=1 << 20))
-    assert chunks >= 3
+    monkeypatch.setattr(runs, "CSV_CHUNK_VALUES", 100_000)  # 33,333 rows: four chunks
     r = backend.client.get("/api/runs/run-stream/export.csv", headers=backend.viewer)
     assert r.status_code == 200, r.text
     assert r.content == _whole(mf4)
@@ -75,7 +72,7 @@ def test_full_rate_csv_is_written_in_chunks_and_identical(
 def test_decimated_csv_is_streamed_and_identical(
         backend: Backend, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: F811
     _recorded_run(backend, "run-dec")
-    monkeypatch.setattr(runs, "CSV_CHUNK_ROWS", 7)
+    monkeypatch.setattr(runs, "CSV_CHUNK_VALUES", 21)  # 7 rows of 3 channels
     r = backend.client.get("/api/runs/run-dec/export.csv", params={"rate_hz": 1.0},
                            headers=backend.viewer)
     assert r.status_code == 200, r.text
