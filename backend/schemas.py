@@ -7,9 +7,10 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Self
 
-from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from backend.repos import Role, RunStatus
+from realtime_worker.contract.runspec import ParamValue as ParamInput
 from realtime_worker.contract.runspec import RunSpec
 
 
@@ -222,7 +223,7 @@ class ParamResetIn(Strict):
 
 
 class ParamPatchIn(Strict):
-    values: dict[str, FiniteFloat | int | bool | str] = Field(min_length=1, max_length=64)
+    values: dict[str, ParamInput] = Field(min_length=1, max_length=64)
 
 
 class ParamChangeOut(BaseModel):

@@ -110,7 +110,9 @@ def allowed_values(d: dict[str, Any]) -> str:
 
 def value_problems(defs: dict[str, dict[str, Any]], values: dict[str, Any]) -> dict[str, str]:
     """Per parameter, why its value cannot be right (unknown name, wrong type, out of range,
-    not a choice), with the allowed values; empty when every value fits its definition.
+    not a choice), with the allowed values, or, all fitting, which cross-field rule the
+    batch breaks with the values in force (``contract.param_order_problems``); empty when
+    every value fits.
     The same rule as the worker's (``contract.param_value_problem``), so a value the backend
     passes is not refused by the worker for its value."""
     out: dict[str, str] = {}
@@ -124,6 +126,9 @@ def value_problems(defs: dict[str, dict[str, Any]], values: dict[str, Any]) -> d
                                     str(d.get("unit") or ""), d.get("choices") or (), value)
         if why:
             out[name] = f"{name} = {value!r}: {why}; allowed: {allowed_values(d)}"
+    if not out:
+        in_force = {name: d.get("value") for name, d in defs.items()}
+        out.update(c.param_order_problems({**in_force, **values}, values))
     return out
 
 

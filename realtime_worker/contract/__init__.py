@@ -71,6 +71,7 @@ from .payloads import (
     encode_status,
     encode_telemetry,
     param_edited,
+    param_order_problems,
     param_value_problem,
     schema_hash,
 )
@@ -167,6 +168,7 @@ __all__ = [
     "ParamDef",
     "ParamType",
     "param_edited",
+    "param_order_problems",
     "parse_spec",
     "param_value_problem",
     "ParamValue",

@@ -124,8 +124,23 @@ def unpack(what: str, data: bytes | bytearray | memoryview, versioned: bool = Tr
 
 
 def param_value(what: str, x: object) -> ParamValue:
-    if isinstance(x, bool | int | str) or (isinstance(x, float) and math.isfinite(x)):
+    if isinstance(x, bool | str) or (isinstance(x, float) and math.isfinite(x)):
         return x
+    if isinstance(x, int):
+        return fits_int64(x, what)
     raise ContractError(f"{what}: expected finite number, bool or str, got {x!r:.60}")
+
+
+# Integers a parameter value may be: what msgpack carries as a signed integer.
+INT64_MIN, INT64_MAX = -(1 << 63), (1 << 63) - 1
+
+
+def fits_int64(x: object, what: str = "value") -> Any:
+    """``x`` unchanged, unless it is an integer outside the signed 64-bit range."""
+    if isinstance(x, int) and not isinstance(x, bool) and not INT64_MIN <= x <= INT64_MAX:
+        digits = len(str(abs(x)))
+        raise ContractError(f"{what}: an integer of {digits} digits is out of range "
+                            f"({INT64_MIN}..{INT64_MAX})")
+    return x
 
 

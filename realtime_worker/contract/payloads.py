@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, Final
@@ -322,6 +322,31 @@ def param_value_problem(type_: str, lo: float | None, hi: float | None, unit: st
     if hi is not None and v > hi:
         return f"{v} above upper bound {hi} {unit}".rstrip()
     return ""
+
+
+# Cross-field rules of the live parameters, (low, high, why): the value of `low` may not be
+# above the value of `high`.
+PARAM_ORDER: Final = (
+    ("soc_load_increase_on", "soc_load_increase_off",
+     "the load increase switches on below the first and off above the second (hysteresis)"),
+)
+
+
+def param_order_problems(values: Mapping[str, object], edited: Iterable[str]
+                         ) -> dict[str, str]:
+    """Per edited parameter, the cross-field rule (``PARAM_ORDER``) that ``values`` (the
+    values in force with the edits applied) break; empty when all hold. One rule for both
+    sides: the worker's ``ParamStore`` refuses with it, the backend answers 422 with it."""
+    edited = set(edited)
+    out: dict[str, str] = {}
+    for low, high, why in PARAM_ORDER:
+        a, b = values.get(low), values.get(high)
+        numbers = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in (a, b))
+        if numbers and a > b:  # type: ignore[operator]
+            for name in (low, high):
+                if name in edited:
+                    out[name] = f"{low} = {a:g} is above {high} = {b:g}: {why}"
+    return out
 
 
 def schema_hash(channels: Sequence[ChannelDef]) -> str:

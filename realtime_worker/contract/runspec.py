@@ -19,7 +19,17 @@ from collections.abc import Iterable, Mapping
 from enum import StrEnum
 from typing import Annotated, Any, Final, Self
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from ._codec import fits_int64
 
 
 class IceSource(StrEnum):
@@ -56,7 +66,10 @@ CYCLE_PATTERN: Final = r"^[A-Za-z0-9_.-]{1,64}(@\d+(\.\d+)?:\d+(\.\d+)?)?$"
 _CYCLE_RE: Final = re.compile(r"^(?P<name>[^@]+)(@(?P<a>[\d.]+):(?P<b>[\d.]+))?$")
 WorkerPath = Annotated[str, Field(min_length=1, max_length=1024)]
 ParamName = Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]{0,63}$")]
-ParamValue = Annotated[float, Field(allow_inf_nan=False)] | int | bool | str
+# A parameter value as requests give it (run start, parameter edit): integers beyond 64 bits
+# are refused here, naming the parameter, before anything tries to encode them.
+ParamValue = Annotated[Annotated[float, Field(allow_inf_nan=False)] | int | bool | str,
+                       AfterValidator(fits_int64)]
 
 # field -> {other field: the values with which it applies}. A value given for a field whose
 # condition does not hold is refused; a condition on a field left null (the vehicle's own

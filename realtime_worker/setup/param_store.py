@@ -6,7 +6,9 @@ boundary, so a step never sees a half-applied batch (while no loop runs, the wor
 ``apply_pending`` from its control thread right after ``submit``). Hand-over is a
 ``collections.deque``, whose append/popleft are atomic in CPython: no lock on the hot path.
 
-A batch is all or nothing: one bad edit refuses the whole batch with a reason per parameter.
+A batch is all or nothing: one bad edit refuses the whole batch with a reason per parameter,
+as does a batch that, with the values in force and the queued batches, breaks a cross-field
+rule (``contract.param_order_problems``: the SOC hysteresis' on below off).
 Frozen parameters (``live=False``, PyBaMM's non-``[input]`` parameters) change only while no
 run is active; this is checked at submit *and* again at apply, because a run may have started
 in between. Every applied or refused edit produces one event per parameter,
@@ -29,7 +31,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, model_validator
 
-from realtime_worker.contract.payloads import ParamType, param_value_problem
+from realtime_worker.contract.payloads import ParamType, param_order_problems, param_value_problem
 
 EventTuple = tuple[float, str, str, dict[str, Any]]  # (t_s, kind, text, data)
 Value = float | int | bool | str
@@ -170,6 +172,12 @@ class ParamStore:
             err = check_value(d, v)
             if err:
                 reasons[name] = err
+        if not reasons:
+            merged: dict[str, Any] = dict(self._values)
+            for batch in tuple(self._pending):  # one C call: the loop may pop meanwhile
+                merged.update(batch.edits)
+            merged.update(edits)
+            reasons.update(param_order_problems(merged, edits))
         return reasons
 
     def submit(self, edits: Mapping[str, Any], run_active: bool, t_s: float = 0.0
