@@ -135,12 +135,12 @@ def param_value(what: str, x: object) -> ParamValue:
 INT64_MIN, INT64_MAX = -(1 << 63), (1 << 63) - 1
 
 
-def fits_int64(x: object, what: str = "value") -> Any:
+def fits_int64(x: object, what: str = "") -> Any:
     """``x`` unchanged, unless it is an integer outside the signed 64-bit range."""
     if isinstance(x, int) and not isinstance(x, bool) and not INT64_MIN <= x <= INT64_MAX:
         digits = len(str(abs(x)))
-        raise ContractError(f"{what}: an integer of {digits} digits is out of range "
-                            f"({INT64_MIN}..{INT64_MAX})")
+        raise ContractError(f"{what + ': ' if what else ''}an integer of {digits} digits is "
+                            f"out of the 64-bit range ({INT64_MIN}..{INT64_MAX})")
     return x
 
 
