@@ -3,8 +3,8 @@ against converting the whole recording at once (what the export did before).
 
 Real parts: an MDF4 written by the worker's Recorder (1 kHz, `--channels` float channels,
 `--seconds` of model time), asammdf and pandas as the backend uses them. Each export runs in
-its own child process and reports its peak RSS (`ru_maxrss`), minus the child's RSS before
-it opened the recording.
+its own child process and reports its peak RSS (VmHWM), minus the child's RSS before it
+opened the recording.
 Run: PYTHONPATH=. python benchmarks/backend_csv_export_memory.py [--seconds 300] [--channels 30]
      [--recording data/runs/<run_id>/recording.mf4]  (an existing recording instead)
 """
@@ -12,7 +12,6 @@ Run: PYTHONPATH=. python benchmarks/backend_csv_export_memory.py [--seconds 300]
 from __future__ import annotations
 
 import argparse
-import resource
 import subprocess
 import sys
 import tempfile
@@ -47,9 +46,9 @@ def record(folder: Path, seconds: float, channels: int) -> Path:
     return folder / "recording.mf4"
 
 
-def _rss_mb() -> float:
+def _status_mb(field: str) -> float:
     with open("/proc/self/status") as f:
-        kb = next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
+        kb = next(int(line.split()[1]) for line in f if line.startswith(f"{field}:"))
     return kb / 1024
 
 
@@ -59,7 +58,7 @@ def child(kind: str, mf4: Path, out: Path) -> None:
 
     from backend.routers import runs
 
-    base = _rss_mb()
+    base = _status_mb("VmRSS")
     if kind == "chunked":
         runs.write_csv(mf4, out)
     else:
@@ -68,7 +67,8 @@ def child(kind: str, mf4: Path, out: Path) -> None:
         with MDF(mf4) as mdf:
             frame = mdf.to_dataframe(time_as_date=False, raw=True)
         frame.to_csv(out, index_label="time_s [s]", float_format=runs.CSV_FLOAT_FORMAT)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    # VmHWM, not ru_maxrss: Linux carries ru_maxrss over fork + exec from the parent
+    peak = _status_mb("VmHWM")
     print(f"{peak - base:.0f}")
 
 

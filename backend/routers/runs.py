@@ -156,7 +156,7 @@ def write_csv(mdf_path: Path, out: Path) -> None:
 
     tmp = out.with_suffix(".csv.part")
     with MDF(mdf_path) as mdf, open(tmp, "w", newline="") as f:
-        group = mdf.groups[0]
+        group: Any = mdf.groups[0]
         master = mdf.masters_db.get(0)
         channels = [ch for i, ch in enumerate(group.channels)
                     if i != master and ch.name != TIME_COLUMN]

@@ -127,7 +127,8 @@ def param_value(what: str, x: object) -> ParamValue:
     if isinstance(x, bool | str) or (isinstance(x, float) and math.isfinite(x)):
         return x
     if isinstance(x, int):
-        return fits_int64(x, what)
+        fits_int64(x, what)
+        return x
     raise ContractError(f"{what}: expected finite number, bool or str, got {x!r:.60}")
 
 

@@ -1,6 +1,7 @@
 """The console under its Content-Security-Policy (Chromium): its pages and the embedded Rerun
-viewer work with no CSP violation but the viewer's calls off the machine, and a page of another site cannot frame the console. The
-Users page's "End sessions" control logs a user out everywhere."""
+viewer work with no CSP violation but the viewer's calls off the machine, and a page of
+another site cannot frame the console. The Users page's "End sessions" control logs a user
+out everywhere."""
 
 from __future__ import annotations
 
