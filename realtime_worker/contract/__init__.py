@@ -81,6 +81,7 @@ from .payloads import (
     encode_status,
     encode_telemetry,
     param_edited,
+    param_order_problems,
     param_value_problem,
     schema_hash,
 )
@@ -185,6 +186,7 @@ __all__ = [
     "ParamDef",
     "ParamType",
     "param_edited",
+    "param_order_problems",
     "parse_spec",
     "param_value_problem",
     "ParamValue",
