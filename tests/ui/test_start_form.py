@@ -90,3 +90,44 @@ def test_start_form_from_the_schema_and_a_run_with_its_spec(page: Any, stack: St
     expect(spec.locator('dd[data-spec="speed_factor"]')).to_have_text("4")
     expect(spec.locator('dd[data-spec="start_temp_c"]')).to_have_count(0)  # null: left out
     shot(page, "run-detail", full_page=True)
+
+
+def test_start_form_offers_the_stored_fmus(page: Any, stack: Stack,
+                                           tmp_path_factory: pytest.TempPathFactory) -> None:
+    """With ice_model fmu the form shows an FMU select of what the store holds (by name and
+    short hash); no field takes a path."""
+    import hashlib
+    from pathlib import Path
+
+    builder = pytest.importorskip("pythonfmu.builder")
+    import yaml
+
+    from tests.thermal.test_fmu_ice import FMU_SOURCE, GOOD
+
+    d = tmp_path_factory.mktemp("ui_fmu")
+    (d / "toy_engine.py").write_text(FMU_SOURCE)
+    data = Path(builder.FmuBuilder.build_FMU(d / "toy_engine.py", dest=d)).read_bytes()
+    svc = stack.app.state.services  # what POST /api/fmus does, without an admin login
+    mapping = yaml.safe_dump(GOOD)
+    sha, facts = svc.fmus.add(data, mapping)
+    if svc.repo.fmu(sha) is None:
+        svc.repo.add_fmu(sha, "toy engine", len(data), facts.fmi_version, facts.model_name,
+                         list(facts.platforms), mapping, "admin")
+    assert sha == hashlib.sha256(data).hexdigest()
+    login(page, stack, "otto")
+    page.goto(f"{stack.url}/#/console/{stack.bench}")
+    expect(page.locator("#conn")).to_contain_text("live")
+    fmu = page.get_by_label("FMU", exact=True)
+    page.get_by_label("ICE source", exact=True).select_option("simulated")
+    page.get_by_label("ICE model", exact=True).select_option("map")
+    expect(fmu).to_be_hidden()
+    page.get_by_label("ICE model", exact=True).select_option("fmu")
+    expect(fmu).to_be_visible()
+    assert _options(page, "fmu") == ["", sha]
+    fmu.select_option(sha)
+    expect(fmu.locator("option:checked")).to_have_text(f"toy engine ({sha[:12]})")
+    assert page.locator("#fmu-path").count() == 0
+    card = page.locator('section[aria-labelledby="start-title"]')
+    card.scroll_into_view_if_needed()
+    shot(card, "start-form-fmu")
+    page.get_by_label("ICE model", exact=True).select_option("map")  # the next tests' default
