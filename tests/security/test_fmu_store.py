@@ -331,3 +331,36 @@ def test_run_with_a_stored_fmu_on_a_worker_with_a_private_disk(tmp_path: Path,
             assert hashlib.sha256(worker.read(f"fmus/{sha}.fmu")).hexdigest() == sha
     finally:
         worker.stop()
+
+
+@pytest.mark.parametrize(("args", "text"), [
+    ({"fmu_bytes": "PK..."}, "args.fmu_bytes: expected bytes, got str"),
+    ({"fmu_bytes": bytes(c.MAX_FMU_BYTES + 1)}, f"more than {c.MAX_FMU_BYTES} bytes"),
+    ({"fmu_mapping": "inputs: {}"}, "spec.fmu, fmu_bytes and fmu_mapping go together"),
+    ({"fmu_bytes": b"PK", "fmu_mapping": "x" * (c.MAX_FMU_MAPPING_BYTES + 1)},
+     f"fmu_mapping: more than {c.MAX_FMU_MAPPING_BYTES} bytes"),
+])
+def test_start_args_carry_an_fmu_only_as_checked_content(args: dict[str, Any],
+                                                         text: str) -> None:
+    spec = {"cycle": "nedc", "ice_model": "fmu", "fmu": "0" * 64}
+    if "fmu_bytes" not in args:
+        spec.pop("fmu")
+    with pytest.raises(c.ContractError, match=text.replace(".", r"\.")):
+        c.make_request("start", {"spec": spec, **args})
+
+
+def test_worker_copy_changed_on_its_disk_is_replaced(tmp_path: Path, toy_fmu: bytes) -> None:
+    """The worker's copy is hashed before each use: a changed one is written again from the
+    request's checked bytes, never loaded."""
+    from realtime_worker.runtime.fmu_cache import stored_fmu
+
+    sha = hashlib.sha256(toy_fmu).hexdigest()
+    req = c.make_request("start", {"spec": {"cycle": "nedc", "ice_model": "fmu", "fmu": sha},
+                                   "fmu_bytes": toy_fmu, "fmu_mapping": MAPPING})
+    assert isinstance(req.args, c.StartArgs)
+    got = stored_fmu(req.args, tmp_path)
+    assert got is not None and got.path == tmp_path / f"{sha}.fmu"
+    assert got.mapping_yaml == MAPPING and got.path.read_bytes() == toy_fmu
+    got.path.write_bytes(_corrupt(toy_fmu))
+    assert stored_fmu(req.args, tmp_path) == got and got.path.read_bytes() == toy_fmu
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"{sha}.fmu"]  # no temp files
