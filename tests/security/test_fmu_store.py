@@ -242,6 +242,12 @@ def test_tampered_fmu_is_refused(backend: Backend, toy_fmu: bytes) -> None:
     assert not rep.ok and rep.error is not None and rep.error.code is c.ErrorCode.BAD_REQUEST
     assert f"stored FMU {sha} refused" in rep.error.message, rep.error.message
     assert hashlib.sha256(tampered).hexdigest() in rep.error.message
+    # an FMU near the size limit crosses zenoh in one start request all the same
+    big = tampered + bytes(c.MAX_FMU_BYTES - len(tampered) - 1024)
+    rep = _raw_start(b, {"spec": {"cycle": "nedc", "ice_model": "fmu", "fmu": sha},
+                         "fmu_bytes": big, "fmu_mapping": MAPPING})
+    assert not rep.ok and rep.error is not None, rep
+    assert f"the {len(big)} bytes received hash to" in rep.error.message, rep.error.message
     assert not (b.worker_data_dir(B) / "fmus").exists()
     assert b.bench(B)["alive"]
 
