@@ -31,7 +31,7 @@ pythonfmu_builder = pytest.importorskip("pythonfmu.builder")
 
 from tests.thermal.test_fmu_ice import FMU_SOURCE, GOOD  # noqa: E402
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = pytest.mark.timeout(420)
 B = REAL_BENCH
 MAPPING = yaml.safe_dump(GOOD)
 # An FMI 3.0 co-simulation toy engine (pythonfmu3): torque = min(demand, full load)
@@ -93,6 +93,15 @@ def backend(tmp_path: Path) -> Iterator[Backend]:
             yield b
         finally:
             b.stop_workers()
+
+
+def real_worker(b: Backend) -> None:
+    """The real worker (data dir of its own); on a loaded machine its start can take longer
+    than start_real_worker's 30 s (50 s measured with the other suites running)."""
+    try:
+        b.start_real_worker(max_s=200.0)
+    except AssertionError:
+        wait_for(lambda: b.bench(B).get("alive"), 150.0, "real worker alive (slow start)", 0.2)
 
 
 def upload(b: Backend, data: bytes, mapping: str = MAPPING, who: str = "admin",
@@ -199,7 +208,7 @@ def test_start_request_naming_a_path_is_refused(backend: Backend, tmp_path: Path
                                                 toy_fmu: bytes) -> None:
     """Neither the HTTP API nor raw zenoh take a path: the worker loads nothing from one."""
     b = backend
-    b.start_real_worker()
+    real_worker(b)
     b.upload_cycle("short8", short_cycle_csv(8))
     planted = tmp_path / "planted.fmu"
     planted.write_bytes(toy_fmu)
@@ -232,7 +241,7 @@ def test_tampered_fmu_is_refused(backend: Backend, toy_fmu: bytes) -> None:
     """Bytes that do not hash to the FMU named are refused by the worker before anything is
     written or loaded; a stored file changed on the backend's disk is not sent at all."""
     b = backend
-    b.start_real_worker()
+    real_worker(b)
     sha = hashlib.sha256(toy_fmu).hexdigest()
     tampered = _corrupt(toy_fmu)
     rep = _raw_start(b, {"spec": {"cycle": "nedc", "vehicle": "golf_gte_p2",
@@ -279,7 +288,7 @@ def test_fmi3_co_simulation_is_stored_and_run(backend: Backend, toy_fmu3: bytes)
     wrong = MAPPING3.replace("trq_req", "time")  # an independent variable, not an input
     problems = upload(b, toy_fmu3, wrong).json()["detail"]["problems"]
     assert any("'time' has causality 'independent', needs 'input'" in p for p in problems)
-    b.start_real_worker()
+    real_worker(b)
     b.upload_cycle("short8", short_cycle_csv(8))
     r = b.client.post(f"/api/benches/{B}/runs", headers=b.operator,
                       json={"cycle": "short8", "vehicle": "golf_gte_p2", "ice_model": "fmu",
@@ -311,7 +320,7 @@ def test_run_with_a_stored_fmu_on_a_worker_with_a_private_disk(tmp_path: Path,
         with TestClient(create_app(settings)) as client:
             b = Backend(client, settings, zport)
             try:
-                wait_for(lambda: b.bench(B).get("alive"), 30.0, "private worker alive", 0.1)
+                wait_for(lambda: b.bench(B).get("alive"), 150.0, "private worker alive", 0.1)
             except AssertionError:
                 raise AssertionError(worker.log.read_text(errors="replace")) from None
             r = upload(b, toy_fmu)
