@@ -31,7 +31,7 @@ pythonfmu_builder = pytest.importorskip("pythonfmu.builder")
 
 from tests.thermal.test_fmu_ice import FMU_SOURCE, GOOD  # noqa: E402
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = pytest.mark.timeout(420)
 B = REAL_BENCH
 MAPPING = yaml.safe_dump(GOOD)
 # An FMI 3.0 co-simulation toy engine (pythonfmu3): torque = min(demand, full load)
@@ -93,6 +93,15 @@ def backend(tmp_path: Path) -> Iterator[Backend]:
             yield b
         finally:
             b.stop_workers()
+
+
+def real_worker(b: Backend) -> None:
+    """The real worker (data dir of its own); on a loaded machine its start can take longer
+    than start_real_worker's 30 s (50 s measured with the other suites running)."""
+    try:
+        b.start_real_worker(max_s=200.0)
+    except AssertionError:
+        wait_for(lambda: b.bench(B).get("alive"), 150.0, "real worker alive (slow start)", 0.2)
 
 
 def upload(b: Backend, data: bytes, mapping: str = MAPPING, who: str = "admin",
@@ -199,7 +208,7 @@ def test_start_request_naming_a_path_is_refused(backend: Backend, tmp_path: Path
                                                 toy_fmu: bytes) -> None:
     """Neither the HTTP API nor raw zenoh take a path: the worker loads nothing from one."""
     b = backend
-    b.start_real_worker()
+    real_worker(b)
     b.upload_cycle("short8", short_cycle_csv(8))
     planted = tmp_path / "planted.fmu"
     planted.write_bytes(toy_fmu)
@@ -232,7 +241,7 @@ def test_tampered_fmu_is_refused(backend: Backend, toy_fmu: bytes) -> None:
     """Bytes that do not hash to the FMU named are refused by the worker before anything is
     written or loaded; a stored file changed on the backend's disk is not sent at all."""
     b = backend
-    b.start_real_worker()
+    real_worker(b)
     sha = hashlib.sha256(toy_fmu).hexdigest()
     tampered = _corrupt(toy_fmu)
     rep = _raw_start(b, {"spec": {"cycle": "nedc", "vehicle": "golf_gte_p2",
@@ -242,6 +251,12 @@ def test_tampered_fmu_is_refused(backend: Backend, toy_fmu: bytes) -> None:
     assert not rep.ok and rep.error is not None and rep.error.code is c.ErrorCode.BAD_REQUEST
     assert f"stored FMU {sha} refused" in rep.error.message, rep.error.message
     assert hashlib.sha256(tampered).hexdigest() in rep.error.message
+    # an FMU near the size limit crosses zenoh in one start request all the same
+    big = tampered + bytes(c.MAX_FMU_BYTES - len(tampered) - 1024)
+    rep = _raw_start(b, {"spec": {"cycle": "nedc", "ice_model": "fmu", "fmu": sha},
+                         "fmu_bytes": big, "fmu_mapping": MAPPING})
+    assert not rep.ok and rep.error is not None, rep
+    assert f"the {len(big)} bytes received hash to" in rep.error.message, rep.error.message
     assert not (b.worker_data_dir(B) / "fmus").exists()
     assert b.bench(B)["alive"]
 
@@ -273,7 +288,7 @@ def test_fmi3_co_simulation_is_stored_and_run(backend: Backend, toy_fmu3: bytes)
     wrong = MAPPING3.replace("trq_req", "time")  # an independent variable, not an input
     problems = upload(b, toy_fmu3, wrong).json()["detail"]["problems"]
     assert any("'time' has causality 'independent', needs 'input'" in p for p in problems)
-    b.start_real_worker()
+    real_worker(b)
     b.upload_cycle("short8", short_cycle_csv(8))
     r = b.client.post(f"/api/benches/{B}/runs", headers=b.operator,
                       json={"cycle": "short8", "vehicle": "golf_gte_p2", "ice_model": "fmu",
@@ -305,7 +320,7 @@ def test_run_with_a_stored_fmu_on_a_worker_with_a_private_disk(tmp_path: Path,
         with TestClient(create_app(settings)) as client:
             b = Backend(client, settings, zport)
             try:
-                wait_for(lambda: b.bench(B).get("alive"), 30.0, "private worker alive", 0.1)
+                wait_for(lambda: b.bench(B).get("alive"), 150.0, "private worker alive", 0.1)
             except AssertionError:
                 raise AssertionError(worker.log.read_text(errors="replace")) from None
             r = upload(b, toy_fmu)
@@ -331,3 +346,36 @@ def test_run_with_a_stored_fmu_on_a_worker_with_a_private_disk(tmp_path: Path,
             assert hashlib.sha256(worker.read(f"fmus/{sha}.fmu")).hexdigest() == sha
     finally:
         worker.stop()
+
+
+@pytest.mark.parametrize(("args", "text"), [
+    ({"fmu_bytes": "PK..."}, "args.fmu_bytes: expected bytes, got str"),
+    ({"fmu_bytes": bytes(c.MAX_FMU_BYTES + 1)}, f"more than {c.MAX_FMU_BYTES} bytes"),
+    ({"fmu_mapping": "inputs: {}"}, "spec.fmu, fmu_bytes and fmu_mapping go together"),
+    ({"fmu_bytes": b"PK", "fmu_mapping": "x" * (c.MAX_FMU_MAPPING_BYTES + 1)},
+     f"fmu_mapping: more than {c.MAX_FMU_MAPPING_BYTES} bytes"),
+])
+def test_start_args_carry_an_fmu_only_as_checked_content(args: dict[str, Any],
+                                                         text: str) -> None:
+    spec = {"cycle": "nedc", "ice_model": "fmu", "fmu": "0" * 64}
+    if "fmu_bytes" not in args:
+        spec.pop("fmu")
+    with pytest.raises(c.ContractError, match=text.replace(".", r"\.")):
+        c.make_request("start", {"spec": spec, **args})
+
+
+def test_worker_copy_changed_on_its_disk_is_replaced(tmp_path: Path, toy_fmu: bytes) -> None:
+    """The worker's copy is hashed before each use: a changed one is written again from the
+    request's checked bytes, never loaded."""
+    from realtime_worker.runtime.fmu_cache import stored_fmu
+
+    sha = hashlib.sha256(toy_fmu).hexdigest()
+    req = c.make_request("start", {"spec": {"cycle": "nedc", "ice_model": "fmu", "fmu": sha},
+                                   "fmu_bytes": toy_fmu, "fmu_mapping": MAPPING})
+    assert isinstance(req.args, c.StartArgs)
+    got = stored_fmu(req.args, tmp_path)
+    assert got is not None and got.path == tmp_path / f"{sha}.fmu"
+    assert got.mapping_yaml == MAPPING and got.path.read_bytes() == toy_fmu
+    got.path.write_bytes(_corrupt(toy_fmu))
+    assert stored_fmu(req.args, tmp_path) == got and got.path.read_bytes() == toy_fmu
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"{sha}.fmu"]  # no temp files
