@@ -10,6 +10,7 @@ goes) and by the screenshots (test-artifacts/ui/viewer-*.png)."""
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterator
 from typing import Any
 
@@ -90,11 +91,26 @@ def browser() -> Iterator[Any]:
         b.close()
 
 
-def test_remote_viewer_sees_live_data_through_the_backend_only(browser: Any,
-                                                               stack: Stack) -> None:
+@pytest.fixture
+def page(browser: Any) -> Iterator[Any]:
     ctx = browser.new_context(viewport={"width": 1280, "height": 720})
-    page = ctx.new_page()
-    page.set_default_timeout(30_000)
+    pg = ctx.new_page()
+    pg.set_default_timeout(30_000)
+    yield pg
+    ctx.close()
+
+
+def test_remote_viewer_sees_live_data_through_the_backend_only(page: Any,
+                                                               stack: Stack) -> None:
+    try:
+        remote_viewer(page, stack)
+    except BaseException:
+        with contextlib.suppress(Exception):
+            shot(page, "viewer-failure", timeout=60_000)  # what the page showed
+        raise
+
+
+def remote_viewer(page: Any, stack: Stack) -> None:
     watch = Watch(page, stack.url)
     login(page, stack, "vera")  # role viewer: may watch, not control
     page.goto(f"{stack.url}/#/console/{stack.bench}")
@@ -147,4 +163,3 @@ def test_remote_viewer_sees_live_data_through_the_backend_only(browser: Any,
         f"{watch.error_pages}"
     assert watch.blocked == [], f"requests to other origins: {watch.blocked}"
     assert all(s == 200 for s in watch.relay_status), watch.relay_status
-    ctx.close()

@@ -253,10 +253,10 @@ def test_rerun_viewer_shows_the_run(playwright_instance: Any, stack: Stack) -> N
         if stack.bench_state() != "idle" and page.locator("#btn-reset").is_enabled():
             page.locator("#btn-reset").click()
         expect(page.locator("#btn-start")).to_be_enabled()
-        frame = page.frame_locator("#rerun")
-        expect(frame.locator("canvas")).to_be_visible(timeout=60_000)
         start_short_run(page)
         expect(page.locator("#state .badge")).to_have_text(re.compile("running|finished"))
+        # the viewer shows once the run has data in it ("Waiting for a run" until then)
+        expect(page.frame_locator("#rerun").locator("canvas")).to_be_visible(timeout=60_000)
         box = page.locator("#rerun")
 
         def hues_plotted() -> int:
