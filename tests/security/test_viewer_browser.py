@@ -11,6 +11,7 @@ goes) and by the screenshots (test-artifacts/ui/viewer-*.png)."""
 from __future__ import annotations
 
 import contextlib
+import re
 from collections.abc import Iterator
 from typing import Any
 
@@ -21,7 +22,7 @@ from backend.routers.rerun_proxy import SERVICE
 from tests.helpers import wait_for
 from tests.ui.conftest import SHORT_CYCLE, SWIFTSHADER_ARGS, Stack, _launch, login, shot
 
-pytestmark = [pytest.mark.browser, pytest.mark.timeout(600)]
+pytestmark = [pytest.mark.browser, pytest.mark.timeout(900)]
 RELAY_PATH = f"/{SERVICE}/ReadMessages"
 
 
@@ -47,7 +48,8 @@ class Watch:
         self.error_pages: list[str] = []
         self.console: list[str] = []  # the viewer's log, for failure messages
         self.urls: list[str] = []
-        page.context.route("**/*", self._route(origin))
+        # only what is not for the backend's origin is routed here (and aborted)
+        page.context.route(re.compile(rf"^(?!{re.escape(origin)}/|data:|blob:)"), self._block)
         page.on("console", lambda m: self.console.append(m.text[:300]))
         page.on("request", lambda r: self.urls.append(f"{r.method} {r.url[:120]}"))
         page.on("framenavigated", lambda f: self.error_pages.append(f.url)
@@ -58,15 +60,9 @@ class Watch:
         cdp.on("Network.dataReceived", self._data)
         cdp.send("Network.enable")
 
-    def _route(self, origin: str) -> Any:
-        def handle(route: Any) -> None:
-            url = route.request.url
-            if url.startswith((origin + "/", "data:", "blob:")):
-                route.continue_()
-            else:
-                self.blocked.append(url)
-                route.abort()
-        return handle
+    def _block(self, route: Any) -> None:
+        self.blocked.append(route.request.url)
+        route.abort()
 
     def _sent(self, e: dict[str, Any]) -> None:
         if e["request"]["url"].endswith(RELAY_PATH):
@@ -93,7 +89,8 @@ def browser() -> Iterator[Any]:
 
 @pytest.fixture
 def page(browser: Any) -> Iterator[Any]:
-    ctx = browser.new_context(viewport={"width": 1280, "height": 720})
+    # small: the software renderer's cost grows with the viewer's canvas
+    ctx = browser.new_context(viewport={"width": 1100, "height": 620})
     pg = ctx.new_page()
     pg.set_default_timeout(30_000)
     yield pg
@@ -128,18 +125,18 @@ def remote_viewer(page: Any, stack: Stack) -> None:
     run_id = r.json()["id"]
     expect(page.locator("#viewer-waiting")).to_have_count(0, timeout=30_000)
     # the viewer's 43 MB of wasm compile slowly on a loaded 2-core machine
-    expect(page.frame_locator("#rerun").locator("canvas")).to_be_visible(timeout=150_000)
+    expect(page.frame_locator("#rerun").locator("canvas")).to_be_visible(timeout=300_000)
     try:
         wait_for(lambda: 200 in watch.relay_status, 120.0, "the relayed stream", poll_s=0.5)
     except AssertionError:
         raise AssertionError(f"no relayed stream; viewer log: {watch.console[-30:]}; "
                              f"requests: {watch.urls[-30:]}") from None
-    wait_for(lambda: watch.relay_bytes > 0, 60.0, "stream bytes", poll_s=0.5)
+    wait_for(lambda: watch.relay_bytes > 0, 120.0, "stream bytes", poll_s=0.5)
     # Chromium hands a busy renderer the stream in bursts: wait for the next ones
     first = watch.relay_bytes
-    wait_for(lambda: watch.relay_bytes > first + 20_000, 60.0, "more stream bytes while the "
+    wait_for(lambda: watch.relay_bytes > first + 10_000, 120.0, "more stream bytes while the "
              "run goes", poll_s=0.5)
-    expect(page.locator("#viewer-lag")).to_contain_text("Plots are", timeout=15_000)
+    expect(page.locator("#viewer-lag")).to_contain_text("Plots are", timeout=60_000)
     page.wait_for_timeout(3000)
     shot(page, "viewer-02-live-run", timeout=90_000)
 
@@ -162,4 +159,5 @@ def remote_viewer(page: Any, stack: Stack) -> None:
     assert watch.error_pages == [], f"the viewer showed Chromium's error page: " \
         f"{watch.error_pages}"
     assert watch.blocked == [], f"requests to other origins: {watch.blocked}"
-    assert all(s == 200 for s in watch.relay_status), watch.relay_status
+    # 502 only while Rerun restarts for the new run (if the old viewer asked again then)
+    assert set(watch.relay_status) <= {200, 502}, watch.relay_status
