@@ -125,7 +125,7 @@ def remote_viewer(page: Any, stack: Stack) -> None:
     expect(page.locator("iframe#rerun")).to_have_count(0)
     shot(page, "viewer-01-waiting-for-a-run")
 
-    # a long cycle in real time, stopped once seen (the viewer takes a while to load here)
+    # a long cycle in real time, stopped once the stream is seen (the viewer loads slowly here)
     r = stack.api("otto").post(f"/api/benches/{stack.bench}/runs",
                                json={"cycle": "nedc", "pace": "realtime"})
     assert r.status_code == 201, r.text
@@ -144,13 +144,15 @@ def remote_viewer(page: Any, stack: Stack) -> None:
     first = watch.relay_bytes
     until(page, lambda: watch.relay_bytes > first + 10_000, 120.0, "more stream bytes while the "
              "run goes")
-    page.wait_for_timeout(5000)
-    shot(page, "viewer-02-live-run", timeout=120_000)
-
-    # the run ends; the next run restarts Rerun and the viewer reconnects to it
+    # Stopped, the viewer idles and the page draws again: its screenshot shows what came
+    # through the relay (a live viewer keeps the busy renderer from ever finishing one).
     assert stack.api("otto").post(f"/api/benches/{stack.bench}/stop").status_code == 200
-    wait_for(lambda: stack.api("otto").get(f"/api/runs/{run_id}").json()["status"]
-             in ("finished", "aborted", "failed"), 60.0, "run ended")
+    until(page, lambda: stack.api("otto").get(f"/api/runs/{run_id}").json()["status"]
+          in ("finished", "aborted", "failed"), 60.0, "run ended")
+    page.wait_for_timeout(5000)
+    shot(page, "viewer-02-relayed-run", timeout=180_000)
+
+    # the next run restarts Rerun and the viewer reconnects to it
     loads = len(watch.relay_status)
     r = stack.api("otto").post(f"/api/benches/{stack.bench}/runs",
                                json={"cycle": SHORT_CYCLE, "pace": "accelerated",
@@ -159,8 +161,10 @@ def remote_viewer(page: Any, stack: Stack) -> None:
     second = r.json()["id"]
     expect(page.locator("#viewer-lag")).to_contain_text(second, timeout=120_000)
     until(page, lambda: 200 in watch.relay_status[loads:], 300.0, "reconnected")
+    until(page, lambda: stack.api("otto").get(f"/api/runs/{second}").json()["status"]
+          in ("finished", "aborted", "failed"), 120.0, "second run ended")
     page.wait_for_timeout(5000)  # the reloaded viewer draws the run
-    shot(page, "viewer-03-next-run", timeout=120_000)
+    shot(page, "viewer-03-next-run", timeout=180_000)
 
     assert watch.error_pages == [], f"the viewer showed Chromium's error page: " \
         f"{watch.error_pages}"
