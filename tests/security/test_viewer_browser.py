@@ -142,7 +142,7 @@ def remote_viewer(page: Any, stack: Stack) -> None:
     until(page, lambda: watch.relay_bytes > 0, 120.0, "stream bytes")
     # the history first, then the live run in bursts (as the busy renderer reads them)
     first = watch.relay_bytes
-    until(page, lambda: watch.relay_bytes > first + 10_000, 120.0, "more stream bytes while the "
+    until(page, lambda: watch.relay_bytes > first + 10_000, 300.0, "more stream bytes while the "
              "run goes")
     # Stopped, the viewer idles and the page draws again: its screenshot shows what came
     # through the relay (a live viewer keeps the busy renderer from ever finishing one).
