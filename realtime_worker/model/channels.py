@@ -2,17 +2,19 @@
 
 Each field of :class:`Sample` is one channel: its name, and through :func:`channel` its unit,
 plausible range and description. ``CHANNELS`` (recording, telemetry schema, limit monitor)
-is read from these fields in their order, and ``Sample.values`` builds the recorded tuple by
-field name, so the declaration and the values cannot drift apart. The components write
-their own channels into the sample by name each step (``Powertrain.write`` and
-``Simulation._write_sample``).
+is read from these fields in their order, and ``sample_values`` (generated from the same
+fields) builds the recorded tuple by field name, so the declaration and the values cannot
+drift apart. The components write their own channels into the sample by name: the ones that
+change each step (``Powertrain.write`` and ``Simulation._write_sample``), the ones constant
+over a run once at its start (``Powertrain.write_fixed``: NaN temperatures of an ICE that has
+none, the conventional car's missing electrics).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from enum import Enum
-from operator import attrgetter
 
 from realtime_worker.model.clutch import ClutchState
 from realtime_worker.model.gearbox import ShiftPhase
@@ -113,5 +115,17 @@ CHANNELS: tuple[Channel, ...] = tuple(
     Channel(f.name, f.metadata["unit"], f.metadata["lo"], f.metadata["hi"],
             f.metadata["description"], f.metadata["value_texts"]) for f in fields(Sample))
 CHANNEL_INDEX = {c.name: i for i, c in enumerate(CHANNELS)}
-# Sample -> the recorded tuple (one C call; the step uses it directly)
-sample_values = attrgetter(*(c.name for c in CHANNELS))
+
+
+def _row_builder() -> Callable[[Sample], tuple[float, ...]]:
+    """``Sample`` -> the recorded tuple, a function generated from the declaration (as
+    ``dataclass`` generates ``__init__``): one attribute load per channel and one tuple, about
+    a third of what ``operator.attrgetter`` over the same names costs per step."""
+    loads = "".join(f"r.{c.name}, " for c in CHANNELS)
+    ns: dict[str, Callable[[Sample], tuple[float, ...]]] = {}
+    exec(f"def sample_values(r):\n    return ({loads})\n", ns)
+    return ns["sample_values"]
+
+
+# the step calls it directly (no method lookup)
+sample_values = _row_builder()

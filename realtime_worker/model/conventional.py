@@ -62,10 +62,13 @@ class Conventional(ClutchedDriveline):
         if safe_stop:
             self._open_clutches()
 
-    def write(self, row: Sample) -> None:
-        ClutchedDriveline.write(self, row)
+    def write_fixed(self, row: Sample) -> None:
+        ClutchedDriveline.write_fixed(self, row)
         row.k0_state = float(ClutchState.LOCKED.value)  # the rigid joint
-        row.em_power_el_w = 0.0
+        row.em_power_el_w = 0.0  # no EM, no battery
         row.battery_power_w = 0.0
         row.soc = 0.0
+
+    def write(self, row: Sample) -> None:
+        ClutchedDriveline.write(self, row)
         row.k0_torque_nm = self.ice.torque_nm

@@ -98,8 +98,12 @@ class Ice(Protocol):
     def measure_temperatures(self, coolant_k: float, oil_k: float) -> None:
         """Measured engine temperatures; ignored by a variant that computes its own."""
 
+    def write_fixed(self, row: IceRow) -> None:
+        """Once per run: the variant's channels that cannot change (the engine temperatures
+        of a variant that has none: NaN)."""
+
     def write(self, row: IceRow) -> None:
-        """The variant's channels of the sample (engine temperatures: NaN when none)."""
+        """Each step: the variant's channels that change."""
 
 
 class IceRow(Protocol):
@@ -162,13 +166,16 @@ class IceCurves:
     def measure_temperatures(self, coolant_k: float, oil_k: float) -> None:
         return None
 
-    def write(self, row: IceRow) -> None:
+    def write_fixed(self, row: IceRow) -> None:
         nan = math.nan
         row.coolant_temp_k = nan
         row.oil_temp_k = nan
         row.friction_torque_nm = nan
         row.catalyst_temp_k = nan
         row.catalyst_heating = nan
+
+    def write(self, row: IceRow) -> None:
+        return None
 
 
 class MapIce(IceCurves):

@@ -295,6 +295,9 @@ class ThermalIce(MapIce):
         e.ice_friction_extra += link.d_friction_nm * w_mean_rad_s * dt_s
         link.finish(dt_s, self.torque_nm, v_mean_mps)
 
+    def write_fixed(self, row: IceRow) -> None:
+        return None  # every channel of the thermal ICE changes: ``write``
+
     def write(self, row: IceRow) -> None:
         link = self.link
         eng = link.engine

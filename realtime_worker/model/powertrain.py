@@ -12,7 +12,8 @@ simulation asks it, in this order, each step:
 4. ``solve``: the ICE (once, whichever variant), the EM, and the drivetrain bodies under the
    road forces (``drivetrain.step``);
 5. ``book``: electrics and every energy flow inside the powertrain;
-6. ``write``: its channels of the sample.
+6. ``write``: its channels of the sample that change (``write_fixed``, once at the start,
+   writes those that stay constant over the run).
 
 :class:`ClutchedDriveline` is the chain ICE -K0- input shaft -driving clutch(es)- gearbox -
 axle, shared by the parallel P2 hybrid (``p2.py``: an EM on the input shaft, K0 a real
@@ -23,6 +24,7 @@ entry in ``simulation.POWERTRAINS``.
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 from realtime_worker.model.battery import Battery
@@ -79,7 +81,11 @@ class Powertrain(Protocol):
     def kinetic_j(self, m_veh_kg: float) -> float:
         """Kinetic energy of the rotating bodies and the vehicle of mass ``m_veh_kg``."""
 
-    def write(self, row: Sample) -> None: ...
+    def write_fixed(self, row: Sample) -> None:
+        """Once per run: the channels that cannot change in this composition."""
+
+    def write(self, row: Sample) -> None:
+        """Each step: every other channel of the powertrain."""
 
 
 class ClutchedDriveline:
@@ -211,6 +217,11 @@ class ClutchedDriveline:
         return 0.5 * (self.vp.ice.inertia_kg_m2 * d.w_ice * d.w_ice
                       + self.j_in_kg_m2 * d.w_em * d.w_em + m_veh_kg * d.v * d.v)
 
+    def write_fixed(self, row: Sample) -> None:
+        self.ice.write_fixed(row)
+        if self.gearbox_oil is None:
+            row.gearbox_oil_temp_k = math.nan  # warm loss maps: no oil temperature
+
     def write(self, row: Sample) -> None:
         """The driveline's channels (the subclass adds K0, EM and battery)."""
         d = self.drive
@@ -240,4 +251,5 @@ class ClutchedDriveline:
         row.clutch_loss_w = self.slip_w
         ice.write(row)
         oil = self.gearbox_oil
-        row.gearbox_oil_temp_k = oil.temp_k if oil is not None else float("nan")
+        if oil is not None:
+            row.gearbox_oil_temp_k = oil.temp_k

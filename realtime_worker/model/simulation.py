@@ -106,6 +106,7 @@ class Simulation:
         self._f_air = 0.0
         self._f_grade = 0.0
         self.row = Sample()
+        self.powertrain.write_fixed(self.row)
         self.sample: tuple[float, ...] = ()  # the recorded row of the last step
         self._write_sample()
 
@@ -253,7 +254,8 @@ class Simulation:
         self.distance_m += vm * dt
 
     def _write_sample(self) -> None:
-        """Every channel of ``Sample`` by name; ``sample`` is the recorded tuple of them."""
+        """Every channel of ``Sample`` that changes, by name (the powertrain wrote the
+        constant ones at the start); ``sample`` is the recorded tuple of them all."""
         r = self.row
         pt = self.powertrain
         d = pt.drive

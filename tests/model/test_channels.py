@@ -76,14 +76,27 @@ def _sims(hev: VehicleParams, conv: VehicleParams) -> list[tuple[str, Simulation
     ]
 
 
+def _fixed_channels(sim: Simulation) -> set[str]:
+    """The channels the powertrain writes once per run (``write_fixed``)."""
+    probe = Sample()
+    for f in fields(Sample):
+        setattr(probe, f.name, _UNSET)
+    sim.powertrain.write_fixed(probe)
+    return {f.name for f in fields(Sample) if getattr(probe, f.name) is not _UNSET}
+
+
 def test_every_declared_channel_is_produced_by_every_step(hev: VehicleParams,
                                                           conv: VehicleParams) -> None:
+    fixed_by_label = {}
     for label, sim in _sims(hev, conv):
         assert len(sim.sample) == len(CHANNELS), label
+        fixed = _fixed_channels(sim)
+        fixed_by_label[label] = fixed
+        changing = [f.name for f in fields(Sample) if f.name not in fixed]
         n = 0
         while not sim.finished:
-            for f in fields(Sample):  # forget the last step's values
-                setattr(sim.row, f.name, _UNSET)
+            for name in changing:  # forget the last step's values (the fixed ones stay)
+                setattr(sim.row, name, _UNSET)
             sim.set_measured_ice(40.0 if sim.ice_enable else -5.0, 0.002 if sim.ice_enable
                                  else 0.0)
             sim.step()
@@ -96,6 +109,14 @@ def test_every_declared_channel_is_produced_by_every_step(hev: VehicleParams,
         # the conventional car's clutch engagements at the stops leave ~2e-5 of the fuel)
         e = sim.energy
         assert abs(e.residual()) < 1e-4 * max(e.fuel, 1e6), label
+    # constant over a run: the temperatures an ICE without a thermal model does not have,
+    # the warm gearbox's oil temperature and the conventional car's missing electrics
+    no_temps = {"coolant_temp_k", "oil_temp_k", "friction_torque_nm", "catalyst_temp_k",
+                "catalyst_heating", "gearbox_oil_temp_k"}
+    assert fixed_by_label == {
+        "p2 map": no_temps, "p2 bench": no_temps,
+        "conventional map": no_temps | {"k0_state", "em_power_el_w", "battery_power_w", "soc"},
+        "p2 thermal": set()}
 
 
 @pytest.mark.parametrize("name", ["soc", "em_power_el_w", "battery_power_w"])
