@@ -11,6 +11,9 @@ import dataclasses
 import hashlib
 import json
 import os
+import signal
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -21,10 +24,12 @@ from fastapi.testclient import TestClient
 
 from backend.app import create_app
 from backend.repos import Run, RunStatus
+from backend.run_copies import read_transfer
+from backend.settings import Settings
 from realtime_worker import contract as c
 from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 from realtime_worker.runtime.results_server import ResultsServer
-from tests.backend.conftest import Backend, make_settings
+from tests.backend.conftest import REPO, Backend, make_settings
 from tests.helpers import free_port, wait_for
 
 pytestmark = pytest.mark.timeout(120)
@@ -54,13 +59,19 @@ class Peer:
     """Answers run queries of bench ``flaky`` with the worker's ResultsServer; ``tamper`` may
     change a chunk reply or drop it (None: no answer, as if the link went down)."""
 
-    def __init__(self, zport: int, root: Path) -> None:
+    def __init__(self, zport: int | None, root: Path, alive: bool = False) -> None:
+        """``zport``: the backend's zenoh port to connect to (None: only listen, on
+        ``listen``); ``alive``: declare the bench's liveliness token, as a worker does."""
         self.server = ResultsServer(BENCH, root / "runs")
         self.tamper: Tamper | None = None
         self.manifest_reply: bytes | None = None  # replaces the manifest answer when set
-        self.session = zenoh.open(build_config(ZenohSettings(
-            connect=(f"tcp/127.0.0.1:{zport}",), listen=(f"tcp/127.0.0.1:{free_port()}",))))
+        self.listen = f"tcp/127.0.0.1:{free_port()}"
+        connect = (f"tcp/127.0.0.1:{zport}",) if zport is not None else ()
+        self.session = zenoh.open(build_config(ZenohSettings(connect=connect,
+                                                             listen=(self.listen,))))
         self.q = self.session.declare_queryable(c.runs_wildcard(BENCH), self._on)
+        self.token = self.session.liveliness().declare_token(c.alive_key(BENCH)) \
+            if alive else None
 
     def _on(self, query: Any) -> None:
         key = str(query.key_expr)
@@ -77,6 +88,8 @@ class Peer:
         query.reply(key, reply)
 
     def close(self) -> None:
+        if self.token is not None:
+            self.token.undeclare()
         self.q.undeclare()
         self.session.close()
 
@@ -209,3 +222,90 @@ def test_corrupt_chunks_dropped_link_and_bad_replies(tmp_path: Path) -> None:
             assert svc.copies.alive()
         finally:
             peer.close()
+
+
+def _backend_process(settings: Settings, peer: Peer, log: Path,
+                     **env: str) -> subprocess.Popen[bytes]:
+    """``python -m backend`` on the settings' data dir, its zenoh connected to the peer."""
+    full = {**os.environ, "PYTHONPATH": str(REPO),
+            "HEVBENCH_DATA_DIR": str(settings.data_dir),
+            "HEVBENCH_DATABASE_PATH": str(settings.database_path),
+            "HEVBENCH_CYCLES_DIR": str(settings.cycles_dir),
+            "HEVBENCH_VEHICLES_DIR": str(settings.vehicles_dir),
+            "HEVBENCH_PORT": str(free_port()),
+            "HEVBENCH_ZENOH_LISTEN": json.dumps([f"tcp/127.0.0.1:{free_port()}"]),
+            "HEVBENCH_ZENOH_CONNECT": json.dumps([peer.listen]),
+            "HEVBENCH_RERUN_ENABLED": "false", **env}
+    with open(log, "ab") as out:
+        return subprocess.Popen([sys.executable, "-m", "backend"], cwd=REPO, env=full,
+                                stdout=out, stderr=subprocess.STDOUT)
+
+
+@pytest.mark.timeout(300)
+def test_backend_killed_mid_copy_resumes_after_restart(tmp_path: Path) -> None:
+    """A backend process killed with SIGKILL in the middle of a copy (no clean stop, no
+    last record) leaves a partial .part and the last transfer.json it saved; the restarted
+    backend cuts the part back to that verified offset, resumes from it and ends with the
+    worker's sha256."""
+    settings = make_settings(tmp_path / "backend", free_port())
+    root = tmp_path / "worker"
+    folder = root / "runs" / "r-kill"
+    _worker_run(root, "r-kill")
+    size = 3 * 1024 * 1024  # at the throttle below, ~10 s of copying: the kill lands inside
+    data = os.urandom(size)
+    (folder / "recording.mf4").write_bytes(data)
+    want_sha = hashlib.sha256(data).hexdigest()
+    with TestClient(create_app(settings)) as client:  # the backend's database, the ended run
+        _add_run(client.app.state.services, "r-kill")  # type: ignore[attr-defined]
+    run_dir = settings.runs_dir / "r-kill"
+    part = run_dir / "recording.mf4.part"
+    log = tmp_path / "backend.log"
+
+    def record() -> dict[str, Any]:
+        rec: dict[str, Any] = read_transfer(run_dir).get("recording.mf4", {})
+        return rec
+
+    peer = Peer(None, root, alive=True)
+    proc = None
+    try:
+        proc = _backend_process(settings, peer, log, HEVBENCH_TRANSFER_CHUNK_BYTES="16384",
+                                HEVBENCH_TRANSFER_MAX_BYTES_S="300000")
+        try:
+            wait_for(lambda: record().get("state") == "fetching"
+                     and (record().get("verified") or 0) >= 256 * 1024, 120.0,
+                     "copy under way in the backend process", 0.05)
+        except AssertionError:
+            raise AssertionError(log.read_text(errors="replace")[-3000:]) from None
+        proc.send_signal(signal.SIGKILL)
+        assert proc.wait(timeout=10) == -signal.SIGKILL
+        # what the killed backend left: its last record (still "fetching") and a partial part
+        rec = record()
+        verified = rec["verified"]
+        assert rec["state"] == "fetching" and rec["size"] == size, rec
+        assert 0 < verified <= part.stat().st_size < size
+        assert not (run_dir / "recording.mf4").exists()
+        with open(part, "ab") as f:  # bytes after the verified offset are not trusted
+            f.write(b"\xff" * 5000)
+        # the restarted backend sees the bench alive and resumes the copy
+        proc = _backend_process(settings, peer, log)
+        try:
+            wait_for(lambda: record().get("state") == "complete", 120.0,
+                     "copy resumed and complete after the restart", 0.1)
+        except AssertionError:
+            raise AssertionError(f"{record()}\n{log.read_text(errors='replace')[-3000:]}"
+                                 ) from None
+        rec = record()
+        assert rec["resumed_from"] == verified and rec["corrupt_chunks"] == 0, rec
+        assert hashlib.sha256((run_dir / "recording.mf4").read_bytes()).hexdigest() == want_sha
+        assert not part.exists()
+        assert {n: st["state"] for n, st in read_transfer(run_dir).items()} == {
+            "run.json": "complete", "events.json": "complete", "recording.mf4": "complete"}
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
+        peer.close()

@@ -103,3 +103,58 @@ def test_fmu_ice_steps_the_fmu_with_this_steps_target(hev: VehicleParams,
         assert ice.cost()["steps"] == 2
     finally:
         ice.close()
+
+
+def test_fmu_torque_answers_the_ecu_command_of_the_same_step(hev: VehicleParams,
+                                                             tmp_path: Path) -> None:
+    """Forward-looking order of the paper (driver -> HEV-ECU -> ICE -> drivetrain, Fig. 2):
+    the FMU, a simulated ICE like the map ICE, is stepped inside the model step with this
+    step's ECU torque target and the crank speed at the step's start, and its torque drives
+    this step's drivetrain. Checked against the toy FMU's own equations: torque = min(demand,
+    full load), fuel = max(torque x speed, 0) / (eta x LHV); a command one step late would
+    answer the target of the step before."""
+    pytest.importorskip("fmpy")
+    builder = pytest.importorskip("pythonfmu.builder")
+    from realtime_worker.io.cycle_files import load_cycle_csv
+    from realtime_worker.io.fmu_ice import FmuEngine, FmuIce, FmuMapping
+    from realtime_worker.model.channels import CHANNEL_INDEX
+    from realtime_worker.model.simulation import Simulation
+    from tests.thermal.test_fmu_ice import ETA, FMU_SOURCE, FULL_LOAD_NM, GOOD, LHV_J_KG
+
+    src = tmp_path / "toy_engine.py"
+    src.write_text(FMU_SOURCE)
+    path = Path(builder.FmuBuilder.build_FMU(src, dest=tmp_path))
+    ice = FmuEngine(hev.ice, FmuIce(path, FmuMapping.model_validate(GOOD)), uses_pedal=False)
+    # a hard acceleration: above the e-drive limit, so the HEV-ECU starts the ICE
+    cycle = load_cycle_csv("time_s,speed_kmh\n0,0\n6,90\n8,90\n", name="hard")
+    sim = Simulation(hev, cycle, DT, ice)
+    i_trq, i_tgt = CHANNEL_INDEX["ice_torque_nm"], CHANNEL_INDEX["ice_torque_target_nm"]
+    i_fuel = CHANNEL_INDEX["fuel_rate_kg_s"]
+    prev_target = 0.0  # the FMU's demand in the step before (0 while the ICE is off)
+    jumps = 0
+    try:
+        while not sim.finished:
+            w_start = sim.drive.w_ice  # the crank speed the FMU is given
+            sim.step()
+            o = sim.last_out
+            assert o is not None
+            row = sim.sample
+            if not o.ice_enable:  # off: unfuelled, dragged by the map's motoring curve
+                assert row[i_fuel] == 0.0
+                assert row[i_trq] == -ice.friction_nm(w_start)
+                prev_target = 0.0
+                continue
+            target = o.t_ice_target_nm
+            assert row[i_tgt] == target
+            torque = min(target, FULL_LOAD_NM)
+            assert row[i_trq] == pytest.approx(torque, rel=1e-12, abs=1e-12), sim.t_s
+            assert row[i_fuel] == pytest.approx(
+                max(torque * max(w_start, 0.0), 0.0) / (ETA * LHV_J_KG), rel=1e-12, abs=1e-15)
+            if abs(min(prev_target, FULL_LOAD_NM) - torque) > 5.0:
+                jumps += 1  # a step change of the command: answered in the same step
+            prev_target = target
+        # the run had the ICE on and its command stepped (the start, load changes)
+        assert jumps >= 1 and ice.starts >= 1, (jumps, ice.starts)
+        assert ice.cost()["steps"] == sim.step_index
+    finally:
+        ice.close()
