@@ -119,8 +119,8 @@ CHANNEL_INDEX = {c.name: i for i, c in enumerate(CHANNELS)}
 
 def _row_builder() -> Callable[[Sample], tuple[float, ...]]:
     """``Sample`` -> the recorded tuple, a function generated from the declaration (as
-    ``dataclass`` generates ``__init__``): one attribute load per channel and one tuple, about
-    a third of what ``operator.attrgetter`` over the same names costs per step."""
+    ``dataclass`` generates ``__init__``): one attribute load per channel and one tuple, a
+    third fewer instructions than ``operator.attrgetter`` over the same names."""
     loads = "".join(f"r.{c.name}, " for c in CHANNELS)
     ns: dict[str, Callable[[Sample], tuple[float, ...]]] = {}
     exec(f"def sample_values(r):\n    return ({loads})\n", ns)
