@@ -123,7 +123,7 @@ def remote_viewer(page: Any, stack: Stack) -> None:
     # no run yet: the plain waiting box, no Rerun page (nor its welcome screen)
     expect(page.locator("#viewer-waiting")).to_contain_text("Waiting for a run")
     expect(page.locator("iframe#rerun")).to_have_count(0)
-    shot(page, "viewer-01-waiting-for-a-run")
+    shot(page, "viewer-01-waiting-for-a-run", full_page=True)
 
     # a long cycle in real time, stopped once the stream is seen (the viewer loads slowly here)
     r = stack.api("otto").post(f"/api/benches/{stack.bench}/runs",
