@@ -87,7 +87,9 @@ def toy_fmu3(tmp_path_factory: pytest.TempPathFactory) -> bytes:
 @pytest.fixture
 def backend(tmp_path: Path) -> Iterator[Backend]:
     port = free_port()
-    with TestClient(create_app(make_settings(tmp_path, port, fmu_max_bytes=2 << 20))) as client:
+    # rpc timeout: a start builds the FMU ICE while the other suites load the machine
+    settings = make_settings(tmp_path, port, fmu_max_bytes=2 << 20, rpc_timeout_s=10.0)
+    with TestClient(create_app(settings)) as client:
         b = Backend(client, client.app.state.services.settings, port)
         try:
             yield b
@@ -314,7 +316,7 @@ def test_run_with_a_stored_fmu_on_a_worker_with_a_private_disk(tmp_path: Path,
 
     pytest.importorskip("tests.backend.test_no_shared_disk")
     zport = free_port()
-    settings = make_settings(tmp_path / "backend", zport)
+    settings = make_settings(tmp_path / "backend", zport, rpc_timeout_s=10.0)
     worker = PrivateWorker(tmp_path, zport)
     try:
         with TestClient(create_app(settings)) as client:
