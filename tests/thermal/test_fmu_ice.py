@@ -17,6 +17,7 @@ from realtime_worker.io.fmu_ice import (  # noqa: E402
     FmuIceInputs,
     FmuMapping,
     FmuMappingError,
+    check_model_description,
     load_mapping,
 )
 
@@ -169,7 +170,10 @@ FMI3_XML = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
-def test_fmi3_fmu_is_refused_with_reason(tmp_path: Path) -> None:
+def test_fmi3_variables_are_checked_as_float64(tmp_path: Path) -> None:
+    """FMI 3.0 co-simulation passes the check with Float64 variables; a mapped variable of
+    another type or causality is refused (a real FMI 3 FMU runs in
+    tests/security/test_fmu_store.py)."""
     fmu = tmp_path / "toy3.fmu"
     with zipfile.ZipFile(fmu, "w") as z:
         z.writestr("modelDescription.xml", FMI3_XML)
@@ -177,8 +181,10 @@ def test_fmi3_fmu_is_refused_with_reason(tmp_path: Path) -> None:
         "inputs": {"speed_rad_s": "speed", "torque_demand_nm": "trq_req"},
         "outputs": {"torque_nm": "trq", "fuel_rate_kg_s": "mf_fuel"},
     }
-    with pytest.raises(FmuMappingError, match="FMI version 3.0 is not supported"):
-        FmuIce(fmu, FmuMapping.model_validate(m))
+    assert check_model_description(fmu, FmuMapping.model_validate(m)).fmiVersion == "3.0"
+    m["outputs"]["torque_nm"] = "time"
+    with pytest.raises(FmuMappingError, match="'time' has causality 'independent'"):
+        check_model_description(fmu, FmuMapping.model_validate(m))
 
 
 def test_mapping_yaml_validation(tmp_path: Path) -> None:
