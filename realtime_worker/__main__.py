@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
                          epilog="--cycle and --vehicle also take a CSV / YAML file path")
     add_spec_flags(sim)
     sim.add_argument("--fmu-path", "--fmu", default=None,
-                     help="ice-model fmu: the FMU file (FMI 2.0 co-simulation)")
+                     help="ice-model fmu: the FMU file (FMI 2.0 or 3.0 co-simulation)")
     sim.add_argument("--fmu-mapping-path", "--fmu-mapping", default=None,
                      help="ice-model fmu: the FMU's variable-mapping YAML")
     sim.add_argument("--dt", type=float, default=0.001, help="step in s (default 0.001)")
