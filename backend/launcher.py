@@ -20,6 +20,7 @@ import argparse
 import json
 import os
 import signal
+import ssl
 import subprocess
 import sys
 import threading
@@ -62,7 +63,7 @@ class Launched:
 
     @property
     def url(self) -> str:
-        return f"http://{self.settings.host}:{self.settings.port}"
+        return f"{self.settings.scheme}://{self.settings.host}:{self.settings.port}"
 
     def alive(self) -> dict[str, bool]:
         return {name: p.poll() is None for name, p in self.procs}
@@ -96,10 +97,18 @@ def _signal_group(proc: subprocess.Popen[bytes], sig: signal.Signals) -> None:
         pass
 
 
+# The launcher's own child on this machine: its boot id, not its certificate (made for the
+# addresses browsers use, perhaps not this one), proves which backend answered.
+_OWN_CHILD_TLS = ssl.create_default_context()
+_OWN_CHILD_TLS.check_hostname = False
+_OWN_CHILD_TLS.verify_mode = ssl.CERT_NONE
+
+
 def _healthy(url: str, boot_id: str) -> bool:
     """/api/health answered by the backend of this start (its boot id), not any backend."""
     try:
-        with urllib.request.urlopen(f"{url}/api/health", timeout=1.0) as resp:
+        with urllib.request.urlopen(f"{url}/api/health", timeout=1.0,
+                                    context=_OWN_CHILD_TLS) as resp:
             if resp.status != 200:
                 return False
             return bool(json.loads(resp.read()).get("boot_id") == boot_id)

@@ -106,7 +106,7 @@ def bootstrap_first_user(repo: Repo, settings: Settings) -> str | None:
         return None
     user = repo.add_user(FIRST_USER, Role.admin, None)
     host = "127.0.0.1" if settings.host in ("0.0.0.0", "::") else settings.host
-    return issue_one_time_link(repo, user, f"http://{host}:{settings.port}")
+    return issue_one_time_link(repo, user, f"{settings.scheme}://{host}:{settings.port}")
 
 
 # The line `python -m backend` prints on stdout for the launcher when first_login_handoff is

@@ -10,7 +10,7 @@ import ipaddress
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from realtime_worker.contract.rpc import MAX_FMU_BYTES
@@ -89,8 +89,13 @@ class Settings(BaseSettings):
     login_refill_s: float = Field(default=30.0, gt=0)
     login_hash_concurrency: int = Field(default=2, ge=1)
     login_hash_wait_s: float = Field(default=5.0, ge=0)
+    # Serve HTTPS itself: a PEM certificate (chain) for the addresses browsers use and its
+    # private key, both or neither (docs/deployment.md). With them the session cookie is
+    # Secure and the first-login link is https.
+    tls_cert: Path | None = None
+    tls_key: Path | None = None
     # Mark the session cookie Secure (sent over HTTPS only): set it when a TLS proxy fronts
-    # the backend.
+    # the backend (always on with tls_cert).
     cookie_secure: bool = False
     # Host names (Host header) and origins (Origin header) state-changing requests and the
     # WebSocket may come from; empty: the backend's own host and loopback names only.
@@ -102,6 +107,25 @@ class Settings(BaseSettings):
     # backend.security.FIRST_LOGIN_MARK) instead of logging it, so that it is printed last,
     # once everything is ready, and only once.
     first_login_handoff: bool = False
+
+    @model_validator(mode="after")
+    def _tls_pair(self) -> Settings:
+        if (self.tls_cert is None) != (self.tls_key is None):
+            raise ValueError("HEVBENCH_TLS_CERT and HEVBENCH_TLS_KEY go together: set both "
+                             "(HTTPS) or neither (plain HTTP)")
+        return self
+
+    @property
+    def tls(self) -> bool:
+        return self.tls_cert is not None
+
+    @property
+    def scheme(self) -> str:
+        return "https" if self.tls else "http"
+
+    @property
+    def secure_cookie(self) -> bool:
+        return self.cookie_secure or self.tls
 
     @property
     def runs_dir(self) -> Path:

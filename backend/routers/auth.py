@@ -49,7 +49,7 @@ router = APIRouter(prefix="/api/auth", tags=["auth"])
 def _issue(svc: ServicesDep, user: User, response: Response) -> LoginOut:
     token = new_session(svc.repo, user, svc.settings)
     response.set_cookie(COOKIE, token, httponly=True, samesite="strict",
-                        secure=svc.settings.cookie_secure,
+                        secure=svc.settings.secure_cookie,
                         max_age=int(svc.settings.session_ttl_s))
     return LoginOut(token=token, username=user.username, role=user.role)
 
