@@ -19,6 +19,7 @@ import shutil
 import signal
 import subprocess
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 ALLOWED = ipaddress.ip_network("10.77.0.0/16")
@@ -48,6 +49,7 @@ class Network:
         self.lans: dict[str, tuple[str, ipaddress.IPv4Network]] = {}
         self.procs: list[subprocess.Popen[Any]] = []
         self._veths = 0
+        self._files: list[Path] = []
 
     def __enter__(self) -> Network:
         return self
@@ -91,6 +93,15 @@ class Network:
         _ip("-n", ns, "addr", "add", f"{address}/{net.prefixlen}", "dev", inner)
         _ip("-n", ns, "link", "set", inner, "up")
 
+    def names(self, host: str, names: dict[str, str]) -> None:
+        """Host names ``host`` resolves (name -> address), as a site's DNS or Docker's would:
+        ``ip netns exec`` shows ``/etc/netns/<namespace>/hosts`` as its ``/etc/hosts``."""
+        folder = Path("/etc/netns") / self.host(host)
+        folder.mkdir(parents=True, exist_ok=True)
+        self._files.append(folder)
+        lines = ["127.0.0.1 localhost", *(f"{a} {n}" for n, a in names.items())]
+        (folder / "hosts").write_text("\n".join(lines) + "\n")
+
     def popen(self, host: str, argv: Sequence[str], **kwargs: Any) -> subprocess.Popen[Any]:
         """Start ``argv`` inside ``host``; it is killed (its process group) at close."""
         proc = subprocess.Popen(["ip", "netns", "exec", self.hosts[host], *argv],
@@ -121,5 +132,8 @@ class Network:
             self.stop(proc)
         for ns in self.hosts.values():
             subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
+        for folder in self._files:
+            shutil.rmtree(folder, ignore_errors=True)
+        self._files.clear()
         self.hosts.clear()
         self.lans.clear()

@@ -3,6 +3,7 @@ LANs they are plugged into, and nothing is left behind."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -45,3 +46,15 @@ def test_hosts_talk_over_their_lan_only() -> None:
 def test_addresses_outside_the_test_range_are_refused() -> None:
     with Network("hbh") as net, pytest.raises(ValueError, match="outside"):
         net.lan("x", "192.168.1.0/24")
+
+
+def test_host_names_resolve_inside_the_host_only() -> None:
+    with Network("hbh") as net:
+        net.lan("a", "10.77.9.0/24")
+        net.plug("client", "a", "10.77.9.2")
+        net.names("client", {"router": "10.77.9.1"})
+        look = [sys.executable, "-c", "import socket; print(socket.gethostbyname('router'))"]
+        assert net.run("client", look).stdout.strip() == "10.77.9.1"
+        folder = f"/etc/netns/{net.hosts['client']}"
+    assert subprocess.run(look, capture_output=True).returncode != 0
+    assert not os.path.exists(folder)

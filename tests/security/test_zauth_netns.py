@@ -1,7 +1,7 @@
-"""The documented site topology on real network links: network namespaces joined by veth pairs
-as hosts (made by the test, removed in teardown; addresses 10.77.1.0/30 and 10.77.2.0/30 only):
+"""The documented site topology on real network links: network namespaces as hosts on two LANs
+(tests/security/netns.py; made by the test, removed at its end):
 
-    bench host 10.77.1.2 ── veth ── 10.77.1.1 router 10.77.2.1 ── veth ── 10.77.2.2 backend host
+    bench host 10.77.1.2 ── LAN bench ── 10.77.1.1 router 10.77.2.1 ── LAN site ── 10.77.2.2 backend
 
 The site router is a zenoh session in router mode listening on ``tls/`` (mutual TLS + usrpwd,
 access control); the real worker and the real backend (``python -m backend``) are its clients
@@ -13,9 +13,6 @@ and TLS to the router) gets nothing. Needs root (``ip netns``); skipped otherwis
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import signal
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -26,16 +23,14 @@ import yaml
 
 from realtime_worker.io import zenoh_auth
 from tests.helpers import wait_for
+from tests.security.netns import Network, available
 from tests.security.zauth_stack import WORKER, make_identities
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = [
     pytest.mark.timeout(240),
-    pytest.mark.skipif(os.geteuid() != 0 or shutil.which("ip") is None,
-                       reason="network namespaces need root and iproute2"),
+    pytest.mark.skipif(available() is not None, reason=str(available())),
 ]
-TAG = f"{os.getpid() % 100000}"
-NS = {"router": f"hzr{TAG}", "bench": f"hzb{TAG}", "backend": f"hzk{TAG}"}
 ROUTER_BENCH, BENCH_IP = "10.77.1.1", "10.77.1.2"
 ROUTER_BACKEND, BACKEND_IP = "10.77.2.1", "10.77.2.2"
 PORT = 7447
@@ -72,36 +67,23 @@ os._exit(0)  # the refused connects are still being retried: do not wait for the
 """
 
 
-def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=20)
-
-
 @pytest.fixture
-def hosts() -> Iterator[None]:
-    try:
-        for ns in NS.values():
-            _ip("netns", "add", ns)
-            _ip("-n", ns, "link", "set", "lo", "up")
-        for i, (peer, ip_r, ip_p) in enumerate((("bench", ROUTER_BENCH, BENCH_IP),
-                                               ("backend", ROUTER_BACKEND, BACKEND_IP)), 1):
-            a, b = f"hz{TAG}r{i}", f"hz{TAG}p{i}"
-            _ip("link", "add", a, "netns", NS["router"], "type", "veth", "peer", "name", b,
-                "netns", NS[peer])
-            _ip("-n", NS["router"], "addr", "add", f"{ip_r}/30", "dev", a)
-            _ip("-n", NS[peer], "addr", "add", f"{ip_p}/30", "dev", b)
-            _ip("-n", NS["router"], "link", "set", a, "up")
-            _ip("-n", NS[peer], "link", "set", b, "up")
-        yield
-    finally:
-        for ns in NS.values():
-            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=20)
+def net() -> Iterator[Network]:
+    with Network("hz") as n:
+        n.lan("bench", "10.77.1.0/24")
+        n.lan("site", "10.77.2.0/24")
+        n.plug("router", "bench", ROUTER_BENCH)
+        n.plug("bench", "bench", BENCH_IP)
+        n.plug("router", "site", ROUTER_BACKEND)
+        n.plug("backend", "site", BACKEND_IP)
+        yield n
 
 
-def _in(host: str, *cmd: str) -> list[str]:
-    return ["ip", "netns", "exec", NS[host], "timeout", "200", *cmd]
+def _in(*cmd: str) -> list[str]:
+    return ["timeout", "200", *cmd]  # every process stops by itself
 
 
-def test_site_over_tls_in_network_namespaces(hosts: None, tmp_path: Path) -> None:
+def test_site_over_tls_in_network_namespaces(net: Network, tmp_path: Path) -> None:
     creds = make_identities(tmp_path / "creds", router=True)
     zenoh_auth.make_certificates(creds, "router", [ROUTER_BENCH, ROUTER_BACKEND])
     zenoh_auth.make_certificates(creds, "backend", [BACKEND_IP])
@@ -110,56 +92,44 @@ def test_site_over_tls_in_network_namespaces(hosts: None, tmp_path: Path) -> Non
     procs: list[subprocess.Popen[bytes]] = []
 
     def start(host: str, cmd: list[str], extra: dict[str, str] | None = None) -> None:
-        log = open(tmp_path / f"{host}.log", "wb")  # noqa: SIM115 - the child keeps it
-        procs.append(subprocess.Popen(_in(host, *cmd), cwd=REPO, env={**env, **(extra or {})},
-                                      stdout=log, stderr=subprocess.STDOUT,
-                                      start_new_session=True))
+        with open(tmp_path / f"{host}.log", "wb") as log:
+            procs.append(net.popen(host, _in(*cmd), cwd=REPO, env={**env, **(extra or {})},
+                                   stdout=log, stderr=subprocess.STDOUT))
 
     def health() -> dict[str, object]:
-        r = subprocess.run(_in("backend", sys.executable, "-c",
-                               "import urllib.request; print(urllib.request.urlopen("
-                               "'http://127.0.0.1:8000/api/health', timeout=3).read().decode())"),
-                           capture_output=True, text=True, timeout=30)
+        r = net.run("backend", [sys.executable, "-c",
+                                "import urllib.request; print(urllib.request.urlopen("
+                                "'http://127.0.0.1:8000/api/health', timeout=3).read().decode())"],
+                    timeout=30)
         return json.loads(r.stdout) if r.returncode == 0 else {}
 
-    try:
-        start("router", [sys.executable, "-c", ROUTER, str(creds / "router")])
-        wait_for(lambda: "READY" in (tmp_path / "router.log").read_text(), 30.0, "router")
-        start("backend", [sys.executable, "-m", "backend"], {
-            "HEVBENCH_DATA_DIR": str(tmp_path / "backend-data"),
-            "HEVBENCH_DATABASE_PATH": str(tmp_path / "backend-data" / "db.sqlite3"),
-            "HEVBENCH_RERUN_ENABLED": "false", "HEVBENCH_ZENOH_MODE": "client",
-            "HEVBENCH_ZENOH_CONNECT": json.dumps([f"tls/{ROUTER_BACKEND}:{PORT}"]),
-            "HEVBENCH_ZENOH_IDENTITY": str(creds / "backend")})
-        cfg = yaml.safe_load((REPO / "configs/benches/virtual.yaml").read_text())
-        cfg["loop"]["realtime"] = {"cpu_affinity": None, "sched_fifo": False,
-                                   "lock_memory": False}
-        cfg["zenoh"] = {"mode": "client", "connect": [f"tls/{ROUTER_BENCH}:{PORT}"],
-                        "identity": str(creds / WORKER)}
-        (tmp_path / "bench.yaml").write_text(yaml.safe_dump(cfg))
-        start("bench", [sys.executable, "-m", "realtime_worker", "serve", "--config",
-                        str(tmp_path / "bench.yaml"), "--data-dir", str(tmp_path / "worker-data"),
-                        "--max-s", "150", "--log-level", "WARNING"])
+    start("router", [sys.executable, "-c", ROUTER, str(creds / "router")])
+    wait_for(lambda: "READY" in (tmp_path / "router.log").read_text(), 30.0, "router")
+    start("backend", [sys.executable, "-m", "backend"], {
+        "HEVBENCH_DATA_DIR": str(tmp_path / "backend-data"),
+        "HEVBENCH_DATABASE_PATH": str(tmp_path / "backend-data" / "db.sqlite3"),
+        "HEVBENCH_RERUN_ENABLED": "false", "HEVBENCH_ZENOH_MODE": "client",
+        "HEVBENCH_ZENOH_CONNECT": json.dumps([f"tls/{ROUTER_BACKEND}:{PORT}"]),
+        "HEVBENCH_ZENOH_IDENTITY": str(creds / "backend")})
+    cfg = yaml.safe_load((REPO / "configs/benches/virtual.yaml").read_text())
+    cfg["loop"]["realtime"] = {"cpu_affinity": None, "sched_fifo": False,
+                               "lock_memory": False}
+    cfg["zenoh"] = {"mode": "client", "connect": [f"tls/{ROUTER_BENCH}:{PORT}"],
+                    "identity": str(creds / WORKER)}
+    (tmp_path / "bench.yaml").write_text(yaml.safe_dump(cfg))
+    start("bench", [sys.executable, "-m", "realtime_worker", "serve", "--config",
+                    str(tmp_path / "bench.yaml"), "--data-dir", str(tmp_path / "worker-data"),
+                    "--max-s", "150", "--log-level", "WARNING"])
 
-        def bench_alive() -> bool:
-            for p, host in zip(procs, ("router", "backend", "bench"), strict=True):
-                assert p.poll() is None, (tmp_path / f"{host}.log").read_text()
-            return health().get("benches_alive") == 1
+    def bench_alive() -> bool:
+        for p, host in zip(procs, ("router", "backend", "bench"), strict=True):
+            assert p.poll() is None, (tmp_path / f"{host}.log").read_text()
+        return health().get("benches_alive") == 1
 
-        wait_for(bench_alive, 90.0, "the backend sees the bench through the TLS router",
-                 poll_s=1.0)
-        r = subprocess.run(_in("bench", sys.executable, "-c", INTRUDER), capture_output=True,
-                           text=True, timeout=60, cwd=REPO, env=env)
-        assert r.returncode == 0, r.stderr
-        seen = json.loads(r.stdout.strip().splitlines()[-1])
-        assert seen == {"samples": 0, "replies": 0, "alive": 0, "routers": 0, "peers": 0}, seen
-        assert health().get("benches_alive") == 1
-    finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-                try:
-                    p.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    os.killpg(p.pid, signal.SIGKILL)
-                    p.wait(timeout=5)
+    wait_for(bench_alive, 90.0, "the backend sees the bench through the TLS router",
+             poll_s=1.0)
+    r = net.run("bench", [sys.executable, "-c", INTRUDER], timeout=60, cwd=REPO, env=env)
+    assert r.returncode == 0, r.stderr
+    seen = json.loads(r.stdout.strip().splitlines()[-1])
+    assert seen == {"samples": 0, "replies": 0, "alive": 0, "routers": 0, "peers": 0}, seen
+    assert health().get("benches_alive") == 1
