@@ -42,10 +42,13 @@ pytestmark = pytest.mark.timeout(180)
 class Site:
     """The compose file's services mapped onto this machine (module doc)."""
 
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, loopback: bool = True) -> None:
+        """``loopback=False``: the services run on hosts of their own (network namespaces
+        that resolve the service names), so host names and ports stay as written."""
         self.spec = yaml.safe_load(COMPOSE.read_text())
         self.tmp = tmp
-        self.ports = {p: free_port() for p in (7447, 8000, 9090, 9876)}
+        self.loopback = loopback
+        self.ports = {p: free_port() for p in (7447, 8000, 9090, 9876)} if loopback else {}
 
     def mounts(self, service: str) -> list[tuple[str, Path]]:
         out = []
@@ -64,10 +67,12 @@ class Site:
     def subst(self, service: str, text: str) -> str:
         for target, local in self.mounts(service):
             text = re.sub(rf"(?<![\w/]){re.escape(target)}(?=/|\b|$)", str(local), text)
+        text = re.sub(r"\bpython(?= -m | -c )", sys.executable, text)
+        if not self.loopback:
+            return text
         hosts = "|".join(re.escape(h) for h in HOSTS)
         text = re.sub(rf"\b({hosts}):(\d+)\b",
                       lambda m: f"127.0.0.1:{self.ports.get(int(m[2]), int(m[2]))}", text)
-        text = re.sub(r"\bpython(?= -m | -c )", sys.executable, text)
         return "127.0.0.1" if text == "0.0.0.0" else text
 
     def env(self, service: str) -> dict[str, str]:

@@ -58,7 +58,7 @@ s = zenoh.open(cfg)
 got = []
 sub = s.declare_subscriber("hevbench/**", lambda x: got.append(str(x.key_expr)))
 replies = [r for r in s.get("hevbench/virtual/rpc/abort", payload=b"{{}}", timeout=2.0)]
-alive = [r for r in s.liveliness().get("hevbench/*/alive", timeout=2.0)]
+alive = [r for r in s.liveliness().get("hevbench/*/alive/*", timeout=2.0)]
 time.sleep(3.0)
 print(json.dumps({{"samples": len(got), "replies": len(replies), "alive": len(alive),
                   "routers": len(list(s.info.routers_zid())),

@@ -1,0 +1,216 @@
+"""docker-compose.yml deployed as a site on real network links: network namespaces as hosts
+(tests/security/netns.py; made by the test, removed at its end, processes first):
+
+    LAN bench 10.77.1.0/24: site router .1, bench PC .2 (worker), backend .3, rogue peer .9
+    LAN office 10.77.2.0/24: backend .3 (second link), remote viewer host .4
+
+Each host resolves the compose service names (``zenoh``, ``backend``) to their addresses, so
+the compose file's own commands, environment and healthchecks run as written
+(tests/compose/test_compose_starts.py maps mounts and ``python``); on top, what
+docs/deployment.md says for links that leave the machine: certificates from
+``credentials certs``, zenoh over ``tls/`` (mutual TLS + usrpwd) on the router's port 7448, and
+the backend serving HTTPS itself (``HEVBENCH_TLS_CERT``/``HEVBENCH_TLS_KEY``). The site
+router is a zenoh session in router mode loading docker/zenoh/router.json5.
+
+The remote viewer host reaches only the backend's HTTPS port; its Chromium logs in with the
+first-login link, starts a run and sees live SOC and torque and the relayed Rerun stream, with
+every request to another origin blocked. A zenoh peer without credentials on the bench LAN
+gets no sample and no reply from the router's tcp and tls ports nor the worker's address.
+Needs root (``ip netns``); skipped otherwise.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import json
+import re
+import ssl
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.compose.test_compose_starts import ROUTER_CONFIG, Site, _bench_copy
+from tests.helpers import wait_for
+from tests.security.netns import Network, available
+
+REPO = Path(__file__).resolve().parents[2]
+SHOTS = REPO / "test-artifacts" / "security"
+pytestmark = [pytest.mark.timeout(300), pytest.mark.browser,
+              pytest.mark.skipif(available() is not None, reason=str(available()))]
+ROUTER, BENCH_PC, BACKEND, ROGUE = "10.77.1.1", "10.77.1.2", "10.77.1.3", "10.77.1.9"
+BACKEND_OFFICE, VIEWER = "10.77.2.3", "10.77.2.4"
+NAMES = {"zenoh": ROUTER, "backend": BACKEND}
+TLS_PORT = 7448
+ROUTER_SCRIPT = f"""
+import json, sys, time, zenoh
+cfg = zenoh.Config.from_json5(open(sys.argv[1]).read())
+cfg.insert_json5("listen/endpoints", json.dumps(
+    json.loads(cfg.get_json("listen/endpoints")) + ["tls/{ROUTER}:{TLS_PORT}"]))
+d = sys.argv[2]
+cfg.insert_json5("transport/link/tls", json.dumps({{
+    "root_ca_certificate": d + "/ca.pem", "enable_mtls": True,
+    "listen_certificate": d + "/cert.pem", "listen_private_key": d + "/key.pem"}}))
+s = zenoh.open(cfg)
+print("READY", flush=True)
+time.sleep(300)
+"""
+ROGUE_SCRIPT = f"""
+import json, os, time, zenoh
+got, replies, alive = [], 0, 0
+for ep in ["tcp/{ROUTER}:7447", "tls/{ROUTER}:{TLS_PORT}", "tcp/{BENCH_PC}:7448"]:
+    cfg = zenoh.Config()
+    for k, v in {{"mode": "peer", "scouting/multicast/enabled": False,
+                  "listen/endpoints": [], "connect/endpoints": [ep],
+                  "connect/exit_on_failure": False, "connect/timeout_ms": 2000}}.items():
+        cfg.insert_json5(k, json.dumps(v))
+    s = zenoh.open(cfg)
+    s.declare_subscriber("hevbench/**", lambda x: got.append(str(x.key_expr)))
+    replies += len(list(s.get("hevbench/**", payload=b"{{}}", timeout=2.0)))
+    alive += len(list(s.liveliness().get("hevbench/**", timeout=2.0)))
+time.sleep(2.0)
+print(json.dumps({{"samples": len(got), "replies": replies, "alive": alive}}), flush=True)
+os._exit(0)  # the refused connects are still being retried: do not wait for them
+"""
+
+
+def _to_tls(site: Site) -> None:
+    """docs/deployment.md for links off the machine: zenoh over tls/ (the identity folders
+    hold the certificates), the backend on HTTPS with its identity's certificate."""
+    svc = site.spec["services"]
+    for name in ("backend", "worker-virtual"):
+        svc[name] = json.loads(json.dumps(svc[name]).replace(
+            "tcp/zenoh:7447", f"tls/zenoh:{TLS_PORT}").replace("http://", "https://"))
+    svc["backend"]["environment"].update(HEVBENCH_TLS_CERT="/app/zenoh/cert.pem",
+                                         HEVBENCH_TLS_KEY="/app/zenoh/key.pem")
+
+
+def _spki(cert: Path) -> str:
+    """base64 sha256 of the certificate's public key (Chromium's pin format)."""
+    pub = subprocess.run(["openssl", "x509", "-in", str(cert), "-noout", "-pubkey"],
+                         capture_output=True, check=True).stdout
+    der = subprocess.run(["openssl", "pkey", "-pubin", "-outform", "der"], input=pub,
+                         capture_output=True, check=True).stdout
+    return base64.b64encode(hashlib.sha256(der).digest()).decode()
+
+
+def _topology(net: Network) -> None:
+    net.lan("bench", "10.77.1.0/24")
+    net.lan("office", "10.77.2.0/24")
+    for host, lan, ip in (("router", "bench", ROUTER), ("bench", "bench", BENCH_PC),
+                          ("backend", "bench", BACKEND), ("rogue", "bench", ROGUE),
+                          ("backend", "office", BACKEND_OFFICE), ("viewer", "office", VIEWER)):
+        net.plug(host, lan, ip)
+    for host in ("router", "bench", "backend", "rogue", "viewer"):
+        net.names(host, NAMES)
+
+
+def _reachable(net: Network, host: str, ip: str, port: int) -> bool:
+    probe = ("import socket, sys; socket.create_connection((sys.argv[1], int(sys.argv[2])), "
+             "timeout=2)")
+    return net.run(host, [sys.executable, "-c", probe, ip, str(port)], timeout=20).returncode == 0
+
+
+def test_compose_site_in_namespaces_over_tls(tmp_path: Path) -> None:
+    site = Site(tmp_path, loopback=False)
+    _to_tls(site)
+    creds = tmp_path / "volumes" / "zenoh-credentials"
+    logs: dict[str, Path] = {}
+    with Network("dep") as net:
+        _topology(net)
+
+        def start(host: str, service: str, cmd: list[str]) -> subprocess.Popen[bytes]:
+            logs[host] = tmp_path / f"{host}.log"
+            with open(logs[host], "wb") as log:
+                return net.popen(host, ["timeout", "280", *cmd], cwd=REPO,
+                                 env=site.env(service), stdout=log, stderr=subprocess.STDOUT)
+
+        def check(host: str, service: str) -> bool:
+            env = {**site.env(service), "SSL_CERT_FILE": str(creds / "ca" / "ca.pem")}
+            return net.run(host, site.command(service, "healthcheck"), env=env, cwd=REPO,
+                           timeout=30).returncode == 0
+
+        def alive(*procs: subprocess.Popen[bytes]) -> None:
+            for p, host in zip(procs, logs, strict=False):
+                assert p.poll() is None, f"{host}: {logs[host].read_text()[-3000:]}"
+
+        # credentials (the compose one-shot), then certificates for the addresses in use
+        r = net.run("backend", site.command("credentials"), env=site.env("credentials"),
+                    cwd=REPO)
+        assert r.returncode == 0, r.stderr
+        py = [sys.executable, "-m", "realtime_worker", "credentials", "certs", "--dir", str(creds)]
+        for name, hosts in (("router", ["zenoh", ROUTER]),
+                            ("backend", ["backend", BACKEND, BACKEND_OFFICE, "127.0.0.1"]),
+                            ("worker-virtual", [BENCH_PC])):
+            subprocess.run([*py, "--name", name, *(a for h in hosts for a in ("--host", h))],
+                           check=True, capture_output=True, env=site.env("credentials"), cwd=REPO)
+
+        config = tmp_path / "router.json5"
+        config.write_text(site.subst("zenoh", ROUTER_CONFIG.read_text()))
+        router = start("router", "zenoh", [sys.executable, "-c", ROUTER_SCRIPT, str(config),
+                                           str(creds / "router")])
+        wait_for(lambda: "READY" in logs["router"].read_text() or router.poll() is not None,
+                 30.0, "router")
+        alive(router)
+
+        backend = start("backend", "backend", site.command("backend"))
+        wait_for(lambda: check("backend", "backend") or backend.poll() is not None, 90.0,
+                 "backend healthcheck (HTTPS)", poll_s=1.0)
+        alive(router, backend)
+        worker_cmd = site.command("worker-virtual")
+        worker_cmd[worker_cmd.index("configs/benches/virtual.yaml")] = str(_bench_copy(tmp_path))
+        worker = start("bench", "worker-virtual", worker_cmd)
+
+        def healthy() -> bool:
+            alive(router, backend, worker)
+            return check("bench", "worker-virtual")
+
+        wait_for(healthy, 90.0, "worker healthcheck: the backend sees the bench over TLS",
+                 poll_s=1.0)
+
+        # the viewer host: the backend's HTTPS port, nothing else
+        assert _reachable(net, "viewer", BACKEND_OFFICE, 8000)
+        for ip, port in ((BACKEND_OFFICE, 9090), (BACKEND_OFFICE, 9876), (ROUTER, 7447),
+                         (BENCH_PC, 7448)):
+            assert not _reachable(net, "viewer", ip, port), f"viewer reaches {ip}:{port}"
+        origin = f"https://{BACKEND_OFFICE}:8000"
+        ca = ssl.create_default_context(cafile=str(creds / "ca" / "ca.pem"))
+        ca_check = ("import ssl, sys, urllib.request; urllib.request.urlopen(sys.argv[1] + "
+                    "'/api/health', timeout=5, context=ssl.create_default_context("
+                    "cafile=sys.argv[2]))")
+        assert net.run("viewer", [sys.executable, "-c", ca_check, origin,
+                                  str(creds / "ca" / "ca.pem")], timeout=30).returncode == 0, \
+            "the backend's certificate chain does not check against the CA"
+        assert ca.verify_mode == ssl.CERT_REQUIRED
+        plain = net.run("viewer", [sys.executable, "-c", "import sys, urllib.request; "
+                                   "urllib.request.urlopen(sys.argv[1], timeout=5)",
+                                   f"http://{BACKEND_OFFICE}:8000/api/health"], timeout=30)
+        assert plain.returncode != 0, "the backend answered plain HTTP"
+
+        # the one-time link the backend printed, on the address the viewer uses
+        link = re.search(r"https://\S+/#/login\?token=\S+", logs["backend"].read_text())
+        assert link, logs["backend"].read_text()[-3000:]
+        login_url = re.sub(r"https://[^/]+", origin, link[0])
+
+        SHOTS.mkdir(parents=True, exist_ok=True)
+        shot = SHOTS / "deploy-remote-viewer.png"
+        r = net.run("viewer", [sys.executable, "-m", "tests.security.deploy_browser",
+                               "--origin", origin, "--login-url", login_url, "--bench",
+                               "virtual", "--spki", _spki(creds / "backend" / "cert.pem"),
+                               "--shot", str(shot)],
+                    timeout=240, cwd=REPO, env={**site.env("backend"), "HOME": str(tmp_path)})
+        assert r.returncode == 0, f"{r.stdout[-2000:]}\n{r.stderr[-4000:]}"
+        seen = json.loads(r.stdout.strip().splitlines()[-1])
+        assert seen["blocked"] == [] and seen["error_pages"] == [], seen
+        assert seen["relay_bytes"] > 0 and set(seen["relay_status"]) == {200}, seen
+        assert seen["cookie_secure"] and all(seen["cookie_secure"]), seen
+
+        # an unauthenticated peer on the bench LAN gets nothing
+        r = net.run("rogue", [sys.executable, "-c", ROGUE_SCRIPT], timeout=90, cwd=REPO,
+                    env=site.env("worker-virtual"))
+        assert r.returncode == 0, r.stderr[-3000:]
+        assert json.loads(r.stdout.strip().splitlines()[-1]) == \
+            {"samples": 0, "replies": 0, "alive": 0}, r.stdout
+        alive(router, backend, worker)
