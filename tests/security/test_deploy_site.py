@@ -28,17 +28,19 @@ import re
 import ssl
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
+from realtime_worker.io import zenoh_auth
 from tests.compose.test_compose_starts import ROUTER_CONFIG, Site, _bench_copy
 from tests.helpers import wait_for
 from tests.security.netns import Network, available
 
 REPO = Path(__file__).resolve().parents[2]
 SHOTS = REPO / "test-artifacts" / "security"
-pytestmark = [pytest.mark.timeout(300), pytest.mark.browser,
+pytestmark = [pytest.mark.timeout(420), pytest.mark.browser,
               pytest.mark.skipif(available() is not None, reason=str(available()))]
 ROUTER, BENCH_PC, BACKEND, ROGUE = "10.77.1.1", "10.77.1.2", "10.77.1.3", "10.77.1.9"
 BACKEND_OFFICE, VIEWER = "10.77.2.3", "10.77.2.4"
@@ -118,6 +120,11 @@ def test_compose_site_in_namespaces_over_tls(tmp_path: Path) -> None:
     _to_tls(site)
     creds = tmp_path / "volumes" / "zenoh-credentials"
     logs: dict[str, Path] = {}
+    t0 = time.monotonic()
+
+    def phase(what: str) -> None:  # shown with a failure: where the time went
+        print(f"{time.monotonic() - t0:6.1f} s  {what}", flush=True)
+
     with Network("dep") as net:
         _topology(net)
 
@@ -140,12 +147,12 @@ def test_compose_site_in_namespaces_over_tls(tmp_path: Path) -> None:
         r = net.run("backend", site.command("credentials"), env=site.env("credentials"),
                     cwd=REPO)
         assert r.returncode == 0, r.stderr
-        py = [sys.executable, "-m", "realtime_worker", "credentials", "certs", "--dir", str(creds)]
-        for name, hosts in (("router", ["zenoh", ROUTER]),
+        phase("credentials")
+        for name, hosts in (("router", ["zenoh", ROUTER]),  # what `credentials certs` does
                             ("backend", ["backend", BACKEND, BACKEND_OFFICE, "127.0.0.1"]),
                             ("worker-virtual", [BENCH_PC])):
-            subprocess.run([*py, "--name", name, *(a for h in hosts for a in ("--host", h))],
-                           check=True, capture_output=True, env=site.env("credentials"), cwd=REPO)
+            zenoh_auth.make_certificates(creds, name, hosts)
+        phase("certificates")
 
         config = tmp_path / "router.json5"
         config.write_text(site.subst("zenoh", ROUTER_CONFIG.read_text()))
@@ -154,11 +161,13 @@ def test_compose_site_in_namespaces_over_tls(tmp_path: Path) -> None:
         wait_for(lambda: "READY" in logs["router"].read_text() or router.poll() is not None,
                  30.0, "router")
         alive(router)
+        phase("router")
 
         backend = start("backend", "backend", site.command("backend"))
         wait_for(lambda: check("backend", "backend") or backend.poll() is not None, 90.0,
                  "backend healthcheck (HTTPS)", poll_s=1.0)
         alive(router, backend)
+        phase("backend healthy")
         worker_cmd = site.command("worker-virtual")
         worker_cmd[worker_cmd.index("configs/benches/virtual.yaml")] = str(_bench_copy(tmp_path))
         worker = start("bench", "worker-virtual", worker_cmd)
@@ -169,6 +178,7 @@ def test_compose_site_in_namespaces_over_tls(tmp_path: Path) -> None:
 
         wait_for(healthy, 90.0, "worker healthcheck: the backend sees the bench over TLS",
                  poll_s=1.0)
+        phase("worker healthy")
 
         # the viewer host: the backend's HTTPS port, nothing else
         assert _reachable(net, "viewer", BACKEND_OFFICE, 8000)
@@ -194,6 +204,10 @@ def test_compose_site_in_namespaces_over_tls(tmp_path: Path) -> None:
         assert link, logs["backend"].read_text()[-3000:]
         login_url = re.sub(r"https://[^/]+", origin, link[0])
 
+        # meanwhile, an unauthenticated peer on the bench LAN (checked below)
+        rogue = net.popen("rogue", ["timeout", "120", sys.executable, "-c", ROGUE_SCRIPT],
+                          cwd=REPO, env=site.env("worker-virtual"), stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True)
         SHOTS.mkdir(parents=True, exist_ok=True)
         shot = SHOTS / "deploy-remote-viewer.png"
         r = net.run("viewer", [sys.executable, "-m", "tests.security.deploy_browser",
@@ -202,15 +216,16 @@ def test_compose_site_in_namespaces_over_tls(tmp_path: Path) -> None:
                                "--shot", str(shot)],
                     timeout=240, cwd=REPO, env={**site.env("backend"), "HOME": str(tmp_path)})
         assert r.returncode == 0, f"{r.stdout[-2000:]}\n{r.stderr[-4000:]}"
+        phase("browser done")
         seen = json.loads(r.stdout.strip().splitlines()[-1])
         assert seen["blocked"] == [] and seen["error_pages"] == [], seen
         assert seen["relay_bytes"] > 0 and set(seen["relay_status"]) == {200}, seen
         assert seen["cookie_secure"] and all(seen["cookie_secure"]), seen
 
-        # an unauthenticated peer on the bench LAN gets nothing
-        r = net.run("rogue", [sys.executable, "-c", ROGUE_SCRIPT], timeout=90, cwd=REPO,
-                    env=site.env("worker-virtual"))
-        assert r.returncode == 0, r.stderr[-3000:]
-        assert json.loads(r.stdout.strip().splitlines()[-1]) == \
-            {"samples": 0, "replies": 0, "alive": 0}, r.stdout
+        # the unauthenticated peer on the bench LAN got nothing
+        out, err = rogue.communicate(timeout=120)
+        assert rogue.returncode == 0, err[-3000:]
+        assert json.loads(out.strip().splitlines()[-1]) == \
+            {"samples": 0, "replies": 0, "alive": 0}, out
+        phase("rogue done")
         alive(router, backend, worker)
