@@ -1,6 +1,6 @@
 # hevbench on one machine: zenoh router, backend (+ its Rerun viewer), one worker with the
 # virtual bench. Same commands as the README. Ports are published on the host's loopback only;
-# put a TLS reverse proxy in front to reach the console from other machines
+# serve HTTPS (HEVBENCH_TLS_CERT/HEVBENCH_TLS_KEY) to reach the console from other machines
 # (docs/deployment.md).
 #
 #   docker compose up --build

@@ -12,6 +12,8 @@ Chromium here); the test checks the chain against the CA separately. Prints one 
 from __future__ import annotations
 
 import argparse
+import base64
+import contextlib
 import json
 import sys
 from typing import Any
@@ -33,6 +35,18 @@ def _moved(page: Any, channel: str, timeout_s: float) -> list[str]:
     return [*seen, tile(page, channel)]
 
 
+def _say(what: str) -> None:
+    print(f"browser: {what}", file=sys.stderr, flush=True)
+
+
+def _shot(page: Any, path: str) -> None:
+    """A screenshot straight from Chromium (CDP): Playwright's own waits for a still page,
+    which the Rerun viewer drawing under SwiftShader on a loaded machine may never give."""
+    data = page.context.new_cdp_session(page).send("Page.captureScreenshot", {"format": "png"})
+    with open(path, "wb") as f:
+        f.write(base64.b64decode(data["data"]))
+
+
 def drive(page: Any, origin: str, login_url: str, bench: str, shot: str) -> dict[str, Any]:
     watch = Watch(page, origin)
     page.goto(login_url)
@@ -41,6 +55,7 @@ def drive(page: Any, origin: str, login_url: str, bench: str, shot: str) -> dict
     page.get_by_label("Repeat the password").fill(PASSWORD)
     page.get_by_role("button", name="Set password").click()
     page.wait_for_url("**/#/benches")
+    _say("logged in")
     page.goto(f"{origin}/#/console/{bench}")
     expect(page.locator("#conn")).to_contain_text("live")
     page.get_by_label("Cycle", exact=True).select_option("nedc")
@@ -49,11 +64,14 @@ def drive(page: Any, origin: str, login_url: str, bench: str, shot: str) -> dict
     expect(page.locator("#state .badge")).to_have_text("running", timeout=30_000)
     soc = _moved(page, "soc", 60.0)
     torque = _moved(page, "em_torque_nm", 60.0)
+    _say(f"live: SOC {soc}, EM torque {torque}")
     # the viewer's wasm compiles slowly on a loaded 2-core machine
     expect(page.frame_locator("#rerun").locator("canvas")).to_be_visible(timeout=150_000)
+    _say("viewer canvas")
     wait_for(lambda: watch.relay_bytes > 0, 90.0, "relayed stream bytes", poll_s=0.5)
+    _say(f"relayed stream: {watch.relay_bytes} bytes")
     page.wait_for_timeout(3000)  # the viewer draws what it got
-    page.screenshot(path=shot, timeout=90_000)
+    _shot(page, shot)
     return {"soc": soc, "torque": torque, "relay_status": watch.relay_status,
             "relay_bytes": watch.relay_bytes, "blocked": watch.blocked,
             "error_pages": watch.error_pages,
@@ -77,8 +95,10 @@ def main() -> int:
             page.set_default_timeout(30_000)
             try:
                 out = drive(page, a.origin, a.login_url, a.bench, a.shot)
-            except BaseException:
-                page.screenshot(path=a.shot.replace(".png", "-failure.png"), timeout=60_000)
+            except BaseException as exc:
+                _say(f"failed: {exc!r}"[:2000])
+                with contextlib.suppress(Exception):
+                    _shot(page, a.shot.replace(".png", "-failure.png"))
                 raise
         finally:
             browser.close()

@@ -215,7 +215,8 @@ def test_compose_site_in_namespaces_over_tls(tmp_path: Path) -> None:
                                "virtual", "--spki", _spki(creds / "backend" / "cert.pem"),
                                "--shot", str(shot)],
                     timeout=240, cwd=REPO, env={**site.env("backend"), "HOME": str(tmp_path)})
-        assert r.returncode == 0, f"{r.stdout[-2000:]}\n{r.stderr[-4000:]}"
+        said = "\n".join(ln for ln in r.stderr.splitlines() if ln.startswith("browser: "))
+        assert r.returncode == 0, f"{said}\n{r.stderr[-3000:]}"
         phase("browser done")
         seen = json.loads(r.stdout.strip().splitlines()[-1])
         assert seen["blocked"] == [] and seen["error_pages"] == [], seen
