@@ -12,20 +12,24 @@ Chromium here); the test checks the chain against the CA separately. Prints one 
 from __future__ import annotations
 
 import argparse
-import base64
-import contextlib
 import json
 import sys
 from typing import Any
 
+from playwright.sync_api import Error as PlaywrightError
 from playwright.sync_api import expect, sync_playwright
 
 from tests.helpers import wait_for
 from tests.security.test_viewer_browser import Watch
 from tests.ui.conftest import BASE_ARGS, CHROMIUM, SWIFTSHADER_ARGS
-from tests.ui.test_console import tile
 
 PASSWORD = "deploy-pass-1"
+
+
+def tile(page: Any, channel: str) -> str:
+    """A live tile's text, read in the page (tiles are redrawn with every frame)."""
+    return str(page.evaluate("c => document.querySelector(`[data-channel=\"${c}\"] "
+                             ".tile-value`)?.textContent ?? '—'", channel))
 
 
 def _moved(page: Any, channel: str, timeout_s: float) -> list[str]:
@@ -39,12 +43,14 @@ def _say(what: str) -> None:
     print(f"browser: {what}", file=sys.stderr, flush=True)
 
 
-def _shot(page: Any, path: str) -> None:
-    """A screenshot straight from Chromium (CDP): Playwright's own waits for a still page,
-    which the Rerun viewer drawing under SwiftShader on a loaded machine may never give."""
-    data = page.context.new_cdp_session(page).send("Page.captureScreenshot", {"format": "png"})
-    with open(path, "wb") as f:
-        f.write(base64.b64decode(data["data"]))
+def _shot(page: Any, path: str, timeout_ms: float) -> str:
+    """A screenshot, or why there is none: the Rerun viewer drawing under SwiftShader on a
+    loaded machine may keep Chromium from giving one in time (not what this test checks)."""
+    try:
+        page.screenshot(path=path, timeout=timeout_ms, animations="disabled")
+        return path
+    except PlaywrightError as exc:
+        return f"no screenshot: {exc.message.splitlines()[0]}"
 
 
 def drive(page: Any, origin: str, login_url: str, bench: str, shot: str) -> dict[str, Any]:
@@ -71,9 +77,8 @@ def drive(page: Any, origin: str, login_url: str, bench: str, shot: str) -> dict
     wait_for(lambda: watch.relay_bytes > 0, 90.0, "relayed stream bytes", poll_s=0.5)
     _say(f"relayed stream: {watch.relay_bytes} bytes")
     page.wait_for_timeout(3000)  # the viewer draws what it got
-    _shot(page, shot)
-    return {"soc": soc, "torque": torque, "relay_status": watch.relay_status,
-            "relay_bytes": watch.relay_bytes, "blocked": watch.blocked,
+    return {"shot": _shot(page, shot, 120_000), "soc": soc, "torque": torque,
+            "relay_status": watch.relay_status, "relay_bytes": watch.relay_bytes, "blocked": watch.blocked,
             "error_pages": watch.error_pages,
             "cookie_secure": [c["secure"] for c in page.context.cookies()]}
 
@@ -97,8 +102,7 @@ def main() -> int:
                 out = drive(page, a.origin, a.login_url, a.bench, a.shot)
             except BaseException as exc:
                 _say(f"failed: {exc!r}"[:2000])
-                with contextlib.suppress(Exception):
-                    _shot(page, a.shot.replace(".png", "-failure.png"))
+                _say(_shot(page, a.shot.replace(".png", "-failure.png"), 20_000))
                 raise
         finally:
             browser.close()

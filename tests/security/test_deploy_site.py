@@ -40,7 +40,7 @@ from tests.security.netns import Network, available
 
 REPO = Path(__file__).resolve().parents[2]
 SHOTS = REPO / "test-artifacts" / "security"
-pytestmark = [pytest.mark.timeout(420), pytest.mark.browser,
+pytestmark = [pytest.mark.timeout(600), pytest.mark.browser,
               pytest.mark.skipif(available() is not None, reason=str(available()))]
 ROUTER, BENCH_PC, BACKEND, ROGUE = "10.77.1.1", "10.77.1.2", "10.77.1.3", "10.77.1.9"
 BACKEND_OFFICE, VIEWER = "10.77.2.3", "10.77.2.4"
@@ -214,10 +214,10 @@ def test_compose_site_in_namespaces_over_tls(tmp_path: Path) -> None:
                                "--origin", origin, "--login-url", login_url, "--bench",
                                "virtual", "--spki", _spki(creds / "backend" / "cert.pem"),
                                "--shot", str(shot)],
-                    timeout=240, cwd=REPO, env={**site.env("backend"), "HOME": str(tmp_path)})
+                    timeout=330, cwd=REPO, env={**site.env("backend"), "HOME": str(tmp_path)})
         said = "\n".join(ln for ln in r.stderr.splitlines() if ln.startswith("browser: "))
         assert r.returncode == 0, f"{said}\n{r.stderr[-3000:]}"
-        phase("browser done")
+        phase(f"browser done: {said}")
         seen = json.loads(r.stdout.strip().splitlines()[-1])
         assert seen["blocked"] == [] and seen["error_pages"] == [], seen
         assert seen["relay_bytes"] > 0 and set(seen["relay_status"]) == {200}, seen
