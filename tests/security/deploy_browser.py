@@ -78,8 +78,8 @@ def drive(page: Any, origin: str, login_url: str, bench: str, shot: str) -> dict
     _say(f"relayed stream: {watch.relay_bytes} bytes")
     page.wait_for_timeout(3000)  # the viewer draws what it got
     return {"shot": _shot(page, shot, 120_000), "soc": soc, "torque": torque,
-            "relay_status": watch.relay_status, "relay_bytes": watch.relay_bytes, "blocked": watch.blocked,
-            "error_pages": watch.error_pages,
+            "relay_status": watch.relay_status, "relay_bytes": watch.relay_bytes,
+            "blocked": watch.blocked, "error_pages": watch.error_pages,
             "cookie_secure": [c["secure"] for c in page.context.cookies()]}
 
 
