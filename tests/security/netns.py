@@ -40,6 +40,10 @@ def _ip(*args: str) -> None:
         raise RuntimeError(f"ip {' '.join(args)}: {done.stderr.strip()}")
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 class Network:
     """Namespaces named ``<tag><pid>-<host>`` so parallel test runs never share one."""
 
@@ -50,8 +54,11 @@ class Network:
         self.procs: list[subprocess.Popen[Any]] = []
         self._veths = 0
         self._files: list[Path] = []
+        self._sigterm: Any = None
 
     def __enter__(self) -> Network:
+        # a SIGTERM to the test (a CI job cancelled) unwinds through close() as well
+        self._sigterm = signal.signal(signal.SIGTERM, _interrupt)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -137,3 +144,6 @@ class Network:
         self._files.clear()
         self.hosts.clear()
         self.lans.clear()
+        if getattr(self, "_sigterm", None) is not None:
+            signal.signal(signal.SIGTERM, self._sigterm)
+            self._sigterm = None

@@ -57,7 +57,7 @@ cfg.insert_json5("transport/link/tls", json.dumps({{
     "listen_certificate": d + "/cert.pem", "listen_private_key": d + "/key.pem"}}))
 s = zenoh.open(cfg)
 print("READY", flush=True)
-time.sleep(300)
+time.sleep(600)
 """
 ROGUE_SCRIPT = f"""
 import json, os, time, zenoh
@@ -131,7 +131,7 @@ def test_compose_site_in_namespaces_over_tls(tmp_path: Path) -> None:
         def start(host: str, service: str, cmd: list[str]) -> subprocess.Popen[bytes]:
             logs[host] = tmp_path / f"{host}.log"
             with open(logs[host], "wb") as log:
-                return net.popen(host, ["timeout", "280", *cmd], cwd=REPO,
+                return net.popen(host, ["timeout", "590", *cmd], cwd=REPO,
                                  env=site.env(service), stdout=log, stderr=subprocess.STDOUT)
 
         def check(host: str, service: str) -> bool:
