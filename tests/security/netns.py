@@ -144,6 +144,6 @@ class Network:
         self._files.clear()
         self.hosts.clear()
         self.lans.clear()
-        if getattr(self, "_sigterm", None) is not None:
+        if self._sigterm is not None:
             signal.signal(signal.SIGTERM, self._sigterm)
             self._sigterm = None
