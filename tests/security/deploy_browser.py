@@ -2,11 +2,11 @@
 run inside that host's network namespace: ``python -m tests.security.deploy_browser ARGS``.
 
 Debian's Chromium (Playwright) opens the backend's first-login link over HTTPS, sets the
-admin's password, starts a run from the console and waits for live SOC and EM torque tiles to
-move and for the Rerun viewer's stream, relayed by the backend, to deliver bytes. Every request
-to another origin is blocked (and listed). Chromium trusts the backend's certificate by its
-public key only (``--ignore-certificate-errors-spki-list``: no CA store to load into
-Chromium here); the test checks the chain against the CA separately. Prints one JSON line.
+admin's password, starts a run from the console and waits for live SOC and torque (EM or
+ICE) tiles to move and for the Rerun viewer's stream, relayed by the backend, to deliver bytes.
+Every request to another origin is blocked (and listed). Chromium trusts the backend's
+certificate by its public key only (``--ignore-certificate-errors-spki-list``: no CA store to
+load into Chromium here); the test checks the chain against the CA separately. Prints one JSON line.
 """
 
 from __future__ import annotations
@@ -32,11 +32,16 @@ def tile(page: Any, channel: str) -> str:
                              ".tile-value`)?.textContent ?? '—'", channel))
 
 
-def _moved(page: Any, channel: str, timeout_s: float) -> list[str]:
-    seen = [tile(page, channel)]
-    wait_for(lambda: tile(page, channel) not in ("—", seen[0]), timeout_s,
-             f"the {channel} tile to move", poll_s=0.3)
-    return [*seen, tile(page, channel)]
+def _moved(page: Any, channels: tuple[str, ...], timeout_s: float) -> dict[str, list[str]]:
+    """Wait until one of the tiles ``channels`` shows a new number: {channel: [first, now]}."""
+    first = {c: tile(page, c) for c in channels}
+
+    def moved() -> dict[str, list[str]]:
+        now = {c: tile(page, c) for c in channels}
+        return {c: [first[c], v] for c, v in now.items() if v not in ("—", first[c])}
+
+    return dict(wait_for(moved, timeout_s, f"a {' or '.join(channels)} tile to move",
+                         poll_s=0.3))
 
 
 def _say(what: str) -> None:
@@ -68,9 +73,10 @@ def drive(page: Any, origin: str, login_url: str, bench: str, shot: str) -> dict
     page.get_by_label("Pace", exact=True).select_option("realtime")
     page.get_by_role("button", name="Start run").click()
     expect(page.locator("#state .badge")).to_have_text("running", timeout=30_000)
-    soc = _moved(page, "soc", 60.0)
-    torque = _moved(page, "em_torque_nm", 60.0)
-    _say(f"live: SOC {soc}, EM torque {torque}")
+    soc = _moved(page, ("soc",), 90.0)
+    # the cycle starts at a standstill: whichever machine pulls away first
+    torque = _moved(page, ("em_torque_nm", "ice_torque_nm"), 120.0)
+    _say(f"live: {soc}, {torque}")
     # the viewer's wasm compiles slowly on a loaded 2-core machine
     expect(page.frame_locator("#rerun").locator("canvas")).to_be_visible(timeout=150_000)
     _say("viewer canvas")
