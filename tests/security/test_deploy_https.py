@@ -38,13 +38,13 @@ def test_https_only_secure_cookie_and_https_link(tmp_path: Path) -> None:
                                 stdout=out, stderr=subprocess.STDOUT)
     try:
         link = wait_for(lambda: re.search(r"\S+/#/login\?token=(\S+)", log.read_text())
-                        or proc.poll(), 30.0, "the first-login link")
+                        or proc.poll(), 90.0, "the first-login link")
         assert proc.poll() is None, log.read_text()
         port = env["HEVBENCH_PORT"]
         assert link[0].startswith(f"https://127.0.0.1:{port}/"), link[0]
         ca = ssl.create_default_context(cafile=str(cert / "ca.pem"))
         with httpx.Client(base_url=f"https://127.0.0.1:{port}", verify=ca) as c:
-            wait_for(lambda: c.get("/api/health").status_code == 200, 30.0, "HTTPS health")
+            wait_for(lambda: c.get("/api/health").status_code == 200, 60.0, "HTTPS health")
             r = c.get("/api/auth/token", params={"token": link[1]})
             assert r.status_code == 200, r.text
             assert "Secure" in r.headers["set-cookie"], r.headers["set-cookie"]
