@@ -34,6 +34,8 @@ def tile(page: Any, channel: str) -> str:
 
 def _moved(page: Any, channels: tuple[str, ...], timeout_s: float) -> dict[str, list[str]]:
     """Wait until one of the tiles ``channels`` shows a new number: {channel: [first, now]}."""
+    wait_for(lambda: all(tile(page, c) != "—" for c in channels), timeout_s,
+             f"numbers in the {channels} tiles", poll_s=0.3)
     first = {c: tile(page, c) for c in channels}
 
     def moved() -> dict[str, list[str]]:
@@ -108,6 +110,10 @@ def main() -> int:
                 out = drive(page, a.origin, a.login_url, a.bench, a.shot)
             except BaseException as exc:
                 _say(f"failed: {exc!r}"[:2000])
+                _say("state {!r}, tiles {}".format(
+                    page.locator("#state").inner_text(timeout=5000),
+                    {c: tile(page, c) for c in ("soc", "speed_mps", "em_torque_nm",
+                                                "ice_torque_nm")}))
                 _say(_shot(page, a.shot.replace(".png", "-failure.png"), 20_000))
                 raise
         finally:
