@@ -70,8 +70,8 @@ class Peer:
         self.session = zenoh.open(build_config(ZenohSettings(connect=connect,
                                                              listen=(self.listen,))))
         self.q = self.session.declare_queryable(c.runs_wildcard(BENCH), self._on)
-        self.token = self.session.liveliness().declare_token(c.alive_key(BENCH)) \
-            if alive else None
+        token_key = c.alive_key(BENCH, c.new_boot_id())
+        self.token = self.session.liveliness().declare_token(token_key) if alive else None
 
     def _on(self, query: Any) -> None:
         key = str(query.key_expr)
