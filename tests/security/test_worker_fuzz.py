@@ -36,7 +36,7 @@ from realtime_worker.contract.runspec import RunSpec  # noqa: E402
 from realtime_worker.io.zenoh_config import ZenohSettings, build_config  # noqa: E402
 from tests.helpers import free_port  # noqa: E402
 from tests.security.worker_rig import running_rig  # noqa: E402
-from tests.worker.conftest import BENCH, Rig, write_cycle  # noqa: E402
+from tests.worker.conftest import BENCH, Rig, wait_until, write_cycle  # noqa: E402
 from tests.worker.test_run import DONE  # noqa: E402
 
 CASES = int(os.environ.get("HEVBENCH_FUZZ_CASES", "600"))
@@ -114,6 +114,9 @@ class Fuzzer:
         self.session = zenoh.open(build_config(ZenohSettings(
             connect=(f"tcp/127.0.0.1:{rig.worker_port}",),
             listen=(f"tcp/127.0.0.1:{free_port()}",))))
+        # routed to the worker before the first case (slow on a loaded machine)
+        wait_until(lambda: any(r.ok is not None for r in self.session.get(
+            c.schema_key(BENCH), timeout=2.0)), 60.0, "a zenoh route to the worker")
         self.n = 0
         self.codes: Counter[str] = Counter()
         self.max_answer_s = 0.0
