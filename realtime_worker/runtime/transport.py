@@ -350,8 +350,13 @@ class WorkerTransport:
         return rep
 
     def _on_unknown_rpc(self, query: zenoh.Query) -> None:
+        key = str(query.key_expr)
+        if "*" in key or "$" in key:  # a wildcard names no one method; reply on a plain key
+            _reply(query, c.raw_rpc_key(self.bench, "_"), c.encode_reply(c.reply_error(
+                c.ErrorCode.BAD_REQUEST, f"rpc needs the exact key of one method, not {key}")))
+            return
         try:
-            _, name = c.method_from_key(str(query.key_expr))
+            _, name = c.method_from_key(key)
         except c.ContractError:
             return
         if name in _METHOD_NAMES:
