@@ -14,6 +14,7 @@ import pytest
 import yaml  # type: ignore[import-untyped]
 
 from realtime_worker import contract as c
+from tests.helpers import start_args
 from tests.security.worker_rig import running_rig
 from tests.worker.conftest import Rig, write_cycle
 from tests.worker.test_run import DONE
@@ -74,8 +75,8 @@ def test_a_garbage_or_non_conforming_fmu_is_refused_and_the_worker_stays_up(
             if not item.filename.startswith("binaries/"):
                 zout.writestr(item, zin.read(item))
     for fmu, says in ((garbage, "not a readable FMU"), (stripped, "cannot start")):
-        rep = _start(rig, {"cycle": "nedc", "ice_model": "fmu", "fmu_path": str(fmu),
-                           "fmu_mapping_path": str(mapping)})
+        rep = rig.call("start", start_args("nedc", fmu_file=fmu, fmu_mapping_file=mapping,
+                                           vehicle=VEHICLE, pace="offline", ice_model="fmu"))
         assert not rep.ok and rep.error is not None
         assert rep.error.code in (c.ErrorCode.REFUSED, c.ErrorCode.BAD_REQUEST), rep.error
         assert says in rep.error.message, rep.error.message
