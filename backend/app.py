@@ -52,8 +52,13 @@ from backend.routers import (
 from backend.run_copies import RunCopies
 from backend.security import FIRST_USER, bootstrap_first_user, first_login_message
 from backend.settings import Settings, check_bind
+from backend.zenoh_identity import with_default_identity
 from realtime_worker import contract as c
-from realtime_worker.io.zenoh_config import ZenohSettings
+from realtime_worker.io.zenoh_config import (
+    INSECURE_LOOPBACK,
+    ZenohSettings,
+    require_authenticated,
+)
 
 log = logging.getLogger("hevbench.backend")
 FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend"
@@ -103,8 +108,11 @@ def create_app(settings: Settings, link: BenchLink | None = None,
     """``on_first_login`` (``python -m backend`` under the launcher) gets the one-time login
     URL of a first start (None when there are users) instead of the log, before serving."""
     check_bind(settings)
+    settings = with_default_identity(settings)
     # checked before serving: a bad zenoh setting or credentials file is a clear ValueError
     zenoh_settings = ZenohSettings.from_backend(settings)
+    require_authenticated(zenoh_settings, settings.zenoh_insecure == INSECURE_LOOPBACK,
+                          "backend")
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

@@ -8,10 +8,13 @@ backend's first-login line (``FIRST_LOGIN <url>``, or ``-`` with users, on its s
 for each extra process to print its READY line, and returns a `Launched` handle whose `stop()`
 ends them one by one in reverse order (workers first, so the backend still records how their
 runs ended; SIGTERM, then SIGKILL of the process group after a grace period) - also used by
-tests, so nothing outlives them. `python -m backend.launcher [-- worker command ...]` is the
-README's run command: once all is ready it prints the console URL and, on a first start, the
-one-time login link as its last line (once: the token works once). It exits 1 when a child
-fails at start or dies on its own, 3 when a port is taken.
+tests, so nothing outlives them. Zenoh is authenticated by default: before the backend starts,
+`with_zenoh_identities` makes the credentials of the backend and of each worker it starts (in
+``<data_dir>/zenoh/``) and hands each worker its own identity folder.
+`python -m backend.launcher [-- worker command ...]` is the README's run command: once all is
+ready it prints the console URL and, on a first start, the one-time login link as its last
+line (once: the token works once). It exits 1 when a child fails at start or dies on its own,
+3 when a port is taken.
 """
 
 from __future__ import annotations
@@ -29,11 +32,14 @@ import urllib.request
 import uuid
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import IO
 
 from backend.procs import PortInUse, check_ports_free, die_with_parent, tcp_endpoint
 from backend.security import FIRST_LOGIN_MARK, first_login_banner
 from backend.settings import Settings, check_bind
+from backend.zenoh_identity import configured, credentials_dir, with_default_identity
+from realtime_worker.io import zenoh_auth
 
 READY_LINE = "READY"  # what `python -m realtime_worker serve` prints once it serves
 
@@ -126,6 +132,47 @@ def worker_ports(cmd: Sequence[str]) -> list[tuple[str, int, str]]:
     return out
 
 
+def _worker_bench(cmd: Sequence[str]) -> str | None:
+    """The bench of a `realtime_worker serve --config X` command whose zenoh identity is left
+    to the launcher (none given on its command line or in its bench file), else None."""
+    args = list(cmd)
+    if ("serve" not in args or "--config" not in args[:-1]
+            or {"--zenoh-identity", "--zenoh-insecure-loopback"} & set(args)):
+        return None
+    from realtime_worker.io import yaml_unique
+    from realtime_worker.io.zenoh_config import bench_file_endpoints
+
+    path = args[args.index("--config") + 1]
+    try:
+        z = bench_file_endpoints(path)
+        bench = (yaml_unique.safe_load(Path(path).read_text(encoding="utf-8")) or {})["bench"]
+        zenoh_auth.worker_identity(str(bench))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # the worker itself reports a bad config, with its own message
+    if z.identity is not None or z.credentials is not None or z.insecure_loopback:
+        return None
+    return str(bench)
+
+
+def with_zenoh_identities(settings: Settings, extra: Sequence[Sequence[str]]
+                          ) -> tuple[Settings, list[list[str]]]:
+    """The backend's default zenoh identity (``backend/zenoh_identity.py``) and one for the
+    worker of each `extra` serve command, made before the backend reads its dictionary; each
+    worker gets its own identity folder only. An unauthenticated backend (explicit choice)
+    starts its workers unauthenticated on loopback too."""
+    benches = {i: b for i, cmd in enumerate(extra) if (b := _worker_bench(cmd)) is not None}
+    if settings.zenoh_insecure is not None:
+        flag = ["--zenoh-insecure-loopback"]
+        return settings, [[*cmd, *(flag if i in benches else [])] for i, cmd in enumerate(extra)]
+    if configured(settings):
+        return settings, [list(cmd) for cmd in extra]
+    settings = with_default_identity(settings, list(benches.values()))
+    folder = credentials_dir(settings)
+    return settings, [
+        [*cmd, *(["--zenoh-identity", str(folder / zenoh_auth.worker_identity(benches[i]))]
+                 if i in benches else [])] for i, cmd in enumerate(extra)]
+
+
 def configured_ports(settings: Settings,
                      extra: Sequence[Sequence[str]] = ()) -> list[tuple[str, int, str]]:
     ports = [(settings.host, settings.port, "backend HTTP")]
@@ -192,6 +239,7 @@ def launch(settings: Settings, extra: Sequence[Sequence[str]] = (),
     started children stopped again) when one exits or is not ready in time."""
     check_bind(settings)
     check_ports_free(configured_ports(settings, extra))
+    settings, extra = with_zenoh_identities(settings, extra)
     settings = settings.model_copy(update={"boot_id": uuid.uuid4().hex,
                                            "first_login_handoff": True})
     env = {**os.environ, **settings_env(settings)}

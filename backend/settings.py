@@ -46,6 +46,10 @@ class Settings(BaseSettings):
     zenoh_credentials: Path | None = None
     zenoh_dictionary: Path | None = None
     zenoh_tls: dict[str, Any] | None = None  # {"root_ca", "certificate", "private_key"}
+    # With none of the four above, the backend's identity is made at first start in
+    # <data_dir>/zenoh/backend (backend/zenoh_identity.py); "loopback": run unauthenticated
+    # instead, every zenoh endpoint on loopback (explicit choice only).
+    zenoh_insecure: Literal["loopback"] | None = None
     rpc_timeout_s: float = Field(default=2.0, gt=0)
     # A bench with no liveliness token or no status for this long is offline.
     bench_stale_s: float = Field(default=1.5, gt=0)

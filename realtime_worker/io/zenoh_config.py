@@ -19,6 +19,11 @@ Policy, enforced whatever a file says:
 - ``listen``, ``connect``, ``mode``, ``scouting``, ``transport/auth``, ``transport/link/tls``
   and ``access_control`` are typed fields, not free ``overrides``.
 
+Unauthenticated sessions: a worker (``serve``) and the backend refuse to open a session without
+credentials (``require_authenticated``) unless told to run unauthenticated on loopback: the
+worker's ``zenoh.insecure_loopback: true`` (bench YAML) or ``--zenoh-insecure-loopback``, the
+backend's ``HEVBENCH_ZENOH_INSECURE=loopback``; every endpoint must then be on loopback.
+
 Modes: ``peer`` (default: the backend alone, workers connecting to it), ``client`` (of a site
 router: with a router, backend and workers are its clients, since peers behind a router do not
 see each other without gossip) and ``router`` (a Python session that routes, as the site router
@@ -212,6 +217,29 @@ class ZenohSettings(BaseModel):
         return cls.model_validate({**default.model_dump(), **data})
 
 
+INSECURE_LOOPBACK = "loopback"  # the backend's HEVBENCH_ZENOH_INSECURE value
+
+
+def require_authenticated(settings: ZenohSettings, insecure_loopback: bool, who: str) -> None:
+    """Refuse a worker's or backend's session that any local program could join: it must
+    have credentials (and a dictionary on its listen endpoints), or run unauthenticated by
+    explicit choice (``insecure_loopback``) with every endpoint on loopback."""
+    endpoints = settings.connect + settings.listen
+    if insecure_loopback:
+        off = [e for e in endpoints if not _on_loopback(e)]
+        if off:
+            raise ValueError(f"{who}: unauthenticated zenoh is allowed on loopback only, "
+                             f"not on {', '.join(off)}")
+        return
+    if settings.credentials is None or (settings.listen and settings.dictionary is None):
+        raise ValueError(
+            f"{who}: no zenoh credentials (usrpwd and dictionary): give the identity folder "
+            "made by `python -m realtime_worker credentials init` (`make run` makes them), "
+            "or run unauthenticated on loopback by explicit choice (worker: "
+            "--zenoh-insecure-loopback or zenoh.insecure_loopback: true; backend: "
+            f"HEVBENCH_ZENOH_INSECURE={INSECURE_LOOPBACK})")
+
+
 class ZenohEndpoints(BaseModel):
     """The ``zenoh:`` section of a bench file (``configs/benches/*.yaml``): where its worker
     connects (the backend) and listens (its own loopback port)."""
@@ -227,6 +255,8 @@ class ZenohEndpoints(BaseModel):
     credentials: Path | None = None
     dictionary: Path | None = None
     tls: ZenohTls | None = None
+    # Serve without credentials, on loopback only (``require_authenticated``).
+    insecure_loopback: bool = False
 
     @model_validator(mode="after")
     def _valid(self) -> ZenohEndpoints:

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from realtime_worker.io.zenoh_config import require_authenticated
 from realtime_worker.runtime.bench_config import BenchConfigError, load_bench_config
 
 log = logging.getLogger(__name__)
@@ -35,6 +36,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="zenoh mode: peer (default) or client of a site router")
     p.add_argument("--zenoh-identity", default=None,
                    help="this worker's zenoh credentials folder (credentials init/certs)")
+    p.add_argument("--zenoh-insecure-loopback", action="store_true", default=None,
+                   help="serve without zenoh credentials (every endpoint on loopback)")
     p.add_argument("--max-s", type=float, default=None,
                    help="shut down cleanly after this many seconds")
     p.add_argument("--log-level", default="INFO")
@@ -52,11 +55,14 @@ def main(args: argparse.Namespace) -> int:
         cfg = load_bench_config(Path(args.config), **overrides)
         flags = {"connect": args.zenoh_connect and tuple(args.zenoh_connect),
                  "listen": args.zenoh_listen and tuple(args.zenoh_listen),
-                 "mode": args.zenoh_mode, "identity": args.zenoh_identity}
+                 "mode": args.zenoh_mode, "identity": args.zenoh_identity,
+                 "insecure_loopback": args.zenoh_insecure_loopback}
         if any(v is not None for v in flags.values()):
             z = {**cfg.zenoh.model_dump(), **{k: v for k, v in flags.items() if v is not None}}
             # validated as a whole, with a clear error naming the setting
             cfg = cfg.model_copy(update={"zenoh": type(cfg.zenoh).model_validate(z)})
+        require_authenticated(cfg.zenoh.settings(), cfg.zenoh.insecure_loopback,
+                              f"worker {cfg.bench}")
     except (BenchConfigError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
