@@ -134,7 +134,8 @@ def access_control(users: list[str]) -> dict[str, Any]:
                f"{user}-declarations"]
         rules += [_rule(ids[0], "ingress", ["put"], published),
                   _rule(ids[1], "ingress", ["declare_queryable", "reply"], served),
-                  _rule(ids[2], "ingress", ["liveliness_token"], [f"{own}/{Topic.ALIVE.value}"]),
+                  _rule(ids[2], "ingress", ["liveliness_token"],
+                        [f"{own}/{Topic.ALIVE.value}/*"]),  # one token per boot
                   _rule(ids[3], "egress", ["query"], served),
                   # subscriber and liveliness declarations carry no data: a worker learns
                   # where its own samples go

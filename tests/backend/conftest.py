@@ -18,10 +18,14 @@ from fastapi.testclient import TestClient
 
 from backend.app import create_app
 from backend.settings import Settings
+from backend.zenoh_identity import configured, credentials_dir, with_default_identity
+from realtime_worker.io import zenoh_auth
 from tests.helpers import free_port, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 REAL_BENCH = "virtual"  # configs/benches/virtual.yaml
+# benches with a worker identity in a test backend's credentials (Backend.worker_identity)
+TEST_BENCHES = (REAL_BENCH, "b1", "b2")
 
 
 def short_cycle_csv(duration_s: int = 8, peak_kmh: float = 30.0) -> str:
@@ -70,15 +74,23 @@ class Backend:
         self.client.cookies.clear()
         return {"Authorization": f"Bearer {r.json()['token']}"}
 
+    def worker_identity(self, bench: str) -> Path | None:
+        """The worker identity folder of ``bench`` made with the backend's own first-start
+        credentials (`make_settings`), None when the backend runs otherwise."""
+        folder = credentials_dir(self.settings) / zenoh_auth.worker_identity(bench)
+        return None if configured(self.settings) or not folder.is_dir() else folder
+
     def start_worker(self, bench: str = "b1", cycle_s: float = 2.0, speed: float = 1.0,
                      max_s: float = 60.0) -> subprocess.Popen[bytes]:
         env = {**os.environ, "PYTHONPATH": str(REPO)}
+        identity = self.worker_identity(bench)
         proc = subprocess.Popen(
             [sys.executable, "-m", "tests.backend.worker_double", "--bench", bench,
              "--connect", f"tcp/127.0.0.1:{self.zenoh_port}",
              "--listen", f"tcp/127.0.0.1:{free_port()}",
              "--data-dir", str(self.worker_data_dir(bench)), "--cycle-s", str(cycle_s),
-             "--speed", str(speed), "--max-s", str(max_s)], env=env, cwd=REPO)
+             "--speed", str(speed), "--max-s", str(max_s),
+             *(["--identity", str(identity)] if identity else [])], env=env, cwd=REPO)
         self.procs.append(proc)
         wait_for(lambda: self.bench(bench).get("alive"), 15.0, f"bench {bench} alive")
         return proc
@@ -97,8 +109,11 @@ class Backend:
         `zenoh`: more fields of the YAML's zenoh section (identity, mode, connect, ...)."""
         cfg = yaml.safe_load((REPO / "configs/benches/virtual.yaml").read_text())
         cfg["link"]["channel"] = f"be-{os.getpid()}-{self.zenoh_port}-{len(self.procs)}"
+        identity = self.worker_identity(REAL_BENCH)
+        own = ({"identity": str(identity)} if identity else {"insecure_loopback": True}
+               if self.settings.zenoh_insecure else {})
         cfg["zenoh"] = {"connect": [f"tcp/127.0.0.1:{self.zenoh_port}"],
-                        "listen": [f"tcp/127.0.0.1:{free_port()}"], **(zenoh or {})}
+                        "listen": [f"tcp/127.0.0.1:{free_port()}"], **own, **(zenoh or {})}
         cfg["data_dir"] = str(self.worker_data_dir(REAL_BENCH))
         if not realtime:
             cfg["loop"]["realtime"] = {"cpu_affinity": None, "sched_fifo": False,
@@ -148,7 +163,11 @@ def make_settings(tmp: Path, zenoh_port: int, **changes: Any) -> Settings:
         rerun_enabled=False, bench_stale_s=1.0, rpc_timeout_s=2.0, command_burst=50,
         command_rate_per_s=50.0)
     base.update(changes)
-    return Settings(**base)
+    settings = Settings(**base)
+    # The backend's own first-start credentials (backend/zenoh_identity.py), with those of
+    # the test workers made beforehand so that its dictionary lists them.
+    with_default_identity(settings, TEST_BENCHES)
+    return settings
 
 
 @pytest.fixture

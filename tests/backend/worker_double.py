@@ -27,6 +27,7 @@ import zenoh
 
 from realtime_worker import contract as c
 from realtime_worker.contract.rpc import reply_error, reply_ok
+from realtime_worker.io import zenoh_auth
 from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 from realtime_worker.runtime.results_server import ResultsServer
 
@@ -67,7 +68,7 @@ TABLE: dict[c.RpcMethod, tuple[frozenset[c.RunState], c.RunState]] = {
 
 class WorkerDouble:
     def __init__(self, bench: str, connect: list[str], listen: list[str], data_dir: Path,
-                 cycle_s: float, speed: float) -> None:
+                 cycle_s: float, speed: float, identity: Path | None = None) -> None:
         self.bench = bench
         self.data_dir = data_dir
         self.cycle_s = cycle_s
@@ -87,7 +88,9 @@ class WorkerDouble:
         self.stop_evt = threading.Event()
         self.boot = c.new_boot_id()
         self.seqs = {"status": 0, "event": 0, "telemetry": 0}
-        cfg = build_config(ZenohSettings(connect=tuple(connect), listen=tuple(listen)))
+        cfg = build_config(ZenohSettings(
+            connect=tuple(connect), listen=tuple(listen),
+            **(zenoh_auth.identity_settings(identity) if identity is not None else {})))
         self.session = zenoh.open(cfg)
         self.pub_status = self.session.declare_publisher(c.status_key(bench))
         self.pub_tel = self.session.declare_publisher(c.telemetry_key(bench))
@@ -279,8 +282,10 @@ def main() -> None:
     ap.add_argument("--cycle-s", type=float, default=2.0)
     ap.add_argument("--speed", type=float, default=1.0)
     ap.add_argument("--max-s", type=float, default=60.0)
+    ap.add_argument("--identity", type=Path, default=None, help="zenoh credentials folder")
     a = ap.parse_args()
-    WorkerDouble(a.bench, a.connect, a.listen, a.data_dir, a.cycle_s, a.speed).serve(a.max_s)
+    WorkerDouble(a.bench, a.connect, a.listen, a.data_dir, a.cycle_s, a.speed,
+                 a.identity).serve(a.max_s)
 
 
 if __name__ == "__main__":
