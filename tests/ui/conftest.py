@@ -26,6 +26,8 @@ from backend.app import create_app
 from backend.repos import Role
 from backend.security import hash_password
 from backend.settings import Settings
+from backend.zenoh_identity import credentials_dir, with_default_identity
+from realtime_worker.io import zenoh_auth
 from tests.helpers import free_port, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
@@ -75,6 +77,10 @@ class Stack:
             import yaml
 
             self.bench = str(yaml.safe_load(VIRTUAL_YAML.read_text())["bench"])
+        # The backend's own first-start zenoh credentials, the worker's made beforehand so
+        # that the backend's dictionary lists it.
+        with_default_identity(self.settings, [self.bench])
+        self.identity = credentials_dir(self.settings) / zenoh_auth.worker_identity(self.bench)
         self.app = create_app(self.settings)
         config = uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_level="warning")
         self.server = uvicorn.Server(config)
@@ -102,12 +108,13 @@ class Stack:
         if WORKER == "real":
             cmd = [sys.executable, "-m", "realtime_worker", "serve", "--config",
                    str(VIRTUAL_YAML), "--data-dir", str(self.settings.data_dir),
-                   "--zenoh-connect", connect, "--zenoh-listen", listen, "--max-s", "600"]
+                   "--zenoh-connect", connect, "--zenoh-listen", listen, "--max-s", "600",
+                   "--zenoh-identity", str(self.identity)]
         else:
             cmd = [sys.executable, "-m", "tests.backend.worker_double", "--bench", self.bench,
                    "--connect", connect, "--listen", listen,
                    "--data-dir", str(self.settings.data_dir), "--cycle-s", str(CYCLE_S),
-                   "--max-s", "600"]
+                   "--max-s", "600", "--identity", str(self.identity)]
         env = {**os.environ, "PYTHONPATH": str(WORKER_ROOT)}
         self.worker = subprocess.Popen(cmd, env=env, cwd=WORKER_ROOT)
         wait_for(lambda: self.api("otto").get(f"/api/benches/{self.bench}").status_code == 200
@@ -225,7 +232,8 @@ def publish_alarm(stack: Stack, name: str, text: str) -> None:
 
     boot = stack.api("otto").get(f"/api/benches/{stack.bench}").json()["status"]["boot"]
     cfg = build_config(ZenohSettings(connect=(f"tcp/127.0.0.1:{stack.zenoh_port}",),
-                                     listen=(f"tcp/127.0.0.1:{free_port()}",)))
+                                     listen=(f"tcp/127.0.0.1:{free_port()}",),
+                                     **zenoh_auth.identity_settings(stack.identity)))
     session = zenoh.open(cfg)
     try:
         pub = session.declare_publisher(c.events_key(stack.bench))

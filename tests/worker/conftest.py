@@ -18,6 +18,7 @@ import yaml  # type: ignore[import-untyped]
 
 from backend.zenoh_link import ZenohLink
 from realtime_worker import contract as c
+from realtime_worker.io import zenoh_auth
 from realtime_worker.io.zenoh_config import ZenohSettings
 from tests.helpers import free_port, start_args, wait_for
 
@@ -118,8 +119,12 @@ class Rig:
         self.data_dir = tmp / "data"
         cfg = yaml.safe_load((ROOT / "configs/benches/virtual.yaml").read_text())
         cfg["link"]["channel"] = f"test-{os.getpid()}-{self.worker_port}"
+        # zenoh identities: the link as backend, the worker process as worker-<bench>
+        self.creds = tmp / "zenoh"
+        zenoh_auth.init_credentials(self.creds, ["backend", zenoh_auth.worker_identity(BENCH)])
         cfg["zenoh"] = {"connect": [f"tcp/127.0.0.1:{self.backend_port}"],
-                        "listen": [f"tcp/127.0.0.1:{self.worker_port}"]}
+                        "listen": [f"tcp/127.0.0.1:{self.worker_port}"],
+                        "identity": str(self.creds / zenoh_auth.worker_identity(BENCH))}
         cfg["data_dir"] = str(self.data_dir)
         # Shared 2-core machine: no SCHED_FIFO, affinity or mlockall in tests.
         cfg["loop"]["realtime"] = {"cpu_affinity": None, "sched_fifo": False,
@@ -129,7 +134,9 @@ class Rig:
             cfg[k] = v
         self.cfg_path = tmp / "bench.yaml"
         self.cfg_path.write_text(yaml.safe_dump(cfg))
-        self.link = ZenohLink(ZenohSettings(listen=(f"tcp/127.0.0.1:{self.backend_port}",)))
+        self.link = ZenohLink(ZenohSettings(
+            listen=(f"tcp/127.0.0.1:{self.backend_port}",),
+            **zenoh_auth.identity_settings(self.creds / "backend")))
         self.link.start()
         self.col = Collector(self.link)
         self.worker = WorkerProc(self.cfg_path, self.data_dir, tmp / "worker.log")

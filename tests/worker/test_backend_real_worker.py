@@ -14,6 +14,7 @@ import yaml  # type: ignore[import-untyped]
 from fastapi.testclient import TestClient
 
 from backend.app import create_app
+from backend.zenoh_identity import credentials_dir
 from tests.backend.conftest import Backend, make_settings
 from tests.worker.conftest import ROOT, free_port, wait_until, write_cycle
 
@@ -27,7 +28,9 @@ def backend_and_worker(tmp_path: Path) -> Iterator[Backend]:
     cfg = yaml.safe_load((ROOT / "configs/benches/virtual.yaml").read_text())
     cfg["link"]["channel"] = f"be-{os.getpid()}-{port}"
     cfg["zenoh"] = {"connect": [f"tcp/127.0.0.1:{port}"],
-                    "listen": [f"tcp/127.0.0.1:{free_port()}"]}
+                    "listen": [f"tcp/127.0.0.1:{free_port()}"],
+                    # made with the backend's own first-start credentials (make_settings)
+                    "identity": str(credentials_dir(settings) / "worker-virtual")}
     cfg["data_dir"] = str(settings.data_dir)
     cfg["loop"]["realtime"] = {"cpu_affinity": None, "sched_fifo": False, "lock_memory": False}
     cfg_path = tmp_path / "bench.yaml"
