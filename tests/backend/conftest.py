@@ -25,7 +25,7 @@ from tests.helpers import free_port, wait_for
 REPO = Path(__file__).resolve().parents[2]
 REAL_BENCH = "virtual"  # configs/benches/virtual.yaml
 # benches with a worker identity in a test backend's credentials (Backend.worker_identity)
-TEST_BENCHES = (REAL_BENCH, "b1", "b2")
+TEST_BENCHES = (REAL_BENCH, "b1", "b2", "flaky")
 
 
 def short_cycle_csv(duration_s: int = 8, peak_kmh: float = 30.0) -> str:

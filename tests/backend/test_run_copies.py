@@ -22,6 +22,7 @@ from fastapi.testclient import TestClient
 from backend.app import create_app
 from backend.repos import Run, RunStatus
 from realtime_worker import contract as c
+from realtime_worker.io import zenoh_auth
 from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 from realtime_worker.runtime.results_server import ResultsServer
 from tests.backend.conftest import Backend, make_settings
@@ -54,12 +55,13 @@ class Peer:
     """Answers run queries of bench ``flaky`` with the worker's ResultsServer; ``tamper`` may
     change a chunk reply or drop it (None: no answer, as if the link went down)."""
 
-    def __init__(self, zport: int, root: Path) -> None:
+    def __init__(self, zport: int, root: Path, identity: Path) -> None:
         self.server = ResultsServer(BENCH, root / "runs")
         self.tamper: Tamper | None = None
         self.manifest_reply: bytes | None = None  # replaces the manifest answer when set
         self.session = zenoh.open(build_config(ZenohSettings(
-            connect=(f"tcp/127.0.0.1:{zport}",), listen=(f"tcp/127.0.0.1:{free_port()}",))))
+            connect=(f"tcp/127.0.0.1:{zport}",), listen=(f"tcp/127.0.0.1:{free_port()}",),
+            **zenoh_auth.identity_settings(identity))))
         self.q = self.session.declare_queryable(c.runs_wildcard(BENCH), self._on)
 
     def _on(self, query: Any) -> None:
@@ -107,7 +109,7 @@ def test_corrupt_chunks_dropped_link_and_bad_replies(tmp_path: Path) -> None:
     with TestClient(create_app(settings)) as client:
         b = Backend(client, settings, zport)
         svc = client.app.state.services  # type: ignore[attr-defined]
-        peer = Peer(zport, root)
+        peer = Peer(zport, root, b.worker_identity(BENCH))  # type: ignore[arg-type]
         try:
             runs = {name: _worker_run(root, name) for name in ("r-bad", "r-once", "r-drop")}
             for run_id in runs:

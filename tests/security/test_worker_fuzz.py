@@ -33,6 +33,7 @@ from hypothesis import strategies as st  # noqa: E402
 
 from realtime_worker import contract as c  # noqa: E402
 from realtime_worker.contract.runspec import RunSpec  # noqa: E402
+from realtime_worker.io import zenoh_auth  # noqa: E402
 from realtime_worker.io.zenoh_config import ZenohSettings, build_config  # noqa: E402
 from tests.helpers import free_port  # noqa: E402
 from tests.security.worker_rig import running_rig  # noqa: E402
@@ -113,7 +114,9 @@ class Fuzzer:
         self.rig = rig
         self.session = zenoh.open(build_config(ZenohSettings(
             connect=(f"tcp/127.0.0.1:{rig.worker_port}",),
-            listen=(f"tcp/127.0.0.1:{free_port()}",))))
+            listen=(f"tcp/127.0.0.1:{free_port()}",),
+            # as a backend: the worker's own port takes backend identities only
+            **zenoh_auth.identity_settings(rig.creds / "backend"))))
         self.n = 0
         self.codes: Counter[str] = Counter()
         self.max_answer_s = 0.0

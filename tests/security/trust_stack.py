@@ -14,6 +14,8 @@ import zenoh
 from fastapi.testclient import TestClient
 
 from backend.app import create_app
+from backend.zenoh_identity import BACKEND_IDENTITY, credentials_dir
+from realtime_worker.io import zenoh_auth
 from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 from tests.backend.conftest import REAL_BENCH, Backend, make_settings
 from tests.helpers import free_port, wait_for
@@ -39,14 +41,17 @@ def real_stack(tmp_path: Path, **settings: Any) -> Iterator[Backend]:
 
 @contextmanager
 def plain_session(b: Backend) -> Iterator[Any]:
-    """A zenoh session with no credentials, connected to the backend and to the worker (peers
-    do not route for each other: it hears the worker's own publications, the backend hears
-    it)."""
+    """A zenoh session connected to the backend and to the worker (peers do not route for
+    each other: it hears the worker's own publications, the backend hears it). It holds the
+    backend identity (what every zenoh message may carry once in): the forgeries tested here
+    are those of a process that got credentials, not of an anonymous one (refused at connect,
+    tests/security/test_zauth_links.py)."""
     cfg_path = Path(b.settings.data_dir).parent / f"bench-{len(b.procs) - 1}.yaml"
     worker_listen = yaml.safe_load(cfg_path.read_text())["zenoh"]["listen"]
     session = zenoh.open(build_config(ZenohSettings(
         connect=(f"tcp/127.0.0.1:{b.zenoh_port}", *worker_listen),
-        listen=(f"tcp/127.0.0.1:{free_port()}",))))
+        listen=(f"tcp/127.0.0.1:{free_port()}",),
+        **zenoh_auth.identity_settings(credentials_dir(b.settings) / BACKEND_IDENTITY))))
     try:
         yield session
     finally:
