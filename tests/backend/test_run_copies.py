@@ -26,7 +26,9 @@ from backend.app import create_app
 from backend.repos import Run, RunStatus
 from backend.run_copies import read_transfer
 from backend.settings import Settings
+from backend.zenoh_identity import credentials_dir
 from realtime_worker import contract as c
+from realtime_worker.io import zenoh_auth
 from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 from realtime_worker.runtime.results_server import ResultsServer
 from tests.backend.conftest import REPO, Backend, make_settings
@@ -59,16 +61,18 @@ class Peer:
     """Answers run queries of bench ``flaky`` with the worker's ResultsServer; ``tamper`` may
     change a chunk reply or drop it (None: no answer, as if the link went down)."""
 
-    def __init__(self, zport: int | None, root: Path, alive: bool = False) -> None:
+    def __init__(self, zport: int | None, root: Path, identity: Path,
+                 alive: bool = False) -> None:
         """``zport``: the backend's zenoh port to connect to (None: only listen, on
-        ``listen``); ``alive``: declare the bench's liveliness token, as a worker does."""
+        ``listen``); ``identity``: the bench's worker identity folder; ``alive``: declare
+        the bench's liveliness token, as a worker does."""
         self.server = ResultsServer(BENCH, root / "runs")
         self.tamper: Tamper | None = None
         self.manifest_reply: bytes | None = None  # replaces the manifest answer when set
         self.listen = f"tcp/127.0.0.1:{free_port()}"
         connect = (f"tcp/127.0.0.1:{zport}",) if zport is not None else ()
-        self.session = zenoh.open(build_config(ZenohSettings(connect=connect,
-                                                             listen=(self.listen,))))
+        self.session = zenoh.open(build_config(ZenohSettings(
+            connect=connect, listen=(self.listen,), **zenoh_auth.identity_settings(identity))))
         self.q = self.session.declare_queryable(c.runs_wildcard(BENCH), self._on)
         token_key = c.alive_key(BENCH, c.new_boot_id())
         self.token = self.session.liveliness().declare_token(token_key) if alive else None
@@ -120,7 +124,7 @@ def test_corrupt_chunks_dropped_link_and_bad_replies(tmp_path: Path) -> None:
     with TestClient(create_app(settings)) as client:
         b = Backend(client, settings, zport)
         svc = client.app.state.services  # type: ignore[attr-defined]
-        peer = Peer(zport, root)
+        peer = Peer(zport, root, b.worker_identity(BENCH))  # type: ignore[arg-type]
         try:
             runs = {name: _worker_run(root, name) for name in ("r-bad", "r-once", "r-drop")}
             for run_id in runs:
@@ -265,7 +269,8 @@ def test_backend_killed_mid_copy_resumes_after_restart(tmp_path: Path) -> None:
         rec: dict[str, Any] = read_transfer(run_dir).get("recording.mf4", {})
         return rec
 
-    peer = Peer(None, root, alive=True)
+    peer = Peer(None, root, credentials_dir(settings) / zenoh_auth.worker_identity(BENCH),
+                alive=True)
     proc = None
     try:
         proc = _backend_process(settings, peer, log, HEVBENCH_TRANSFER_CHUNK_BYTES="16384",
