@@ -30,7 +30,9 @@ from fastapi.testclient import TestClient
 from backend.app import create_app
 from backend.routers.runs import write_csv
 from backend.settings import Settings
+from backend.zenoh_identity import credentials_dir
 from realtime_worker import contract as c
+from realtime_worker.io import zenoh_auth
 from tests.backend.conftest import REAL_BENCH, REPO, Backend, make_settings, short_cycle_csv
 from tests.helpers import free_port, wait_for
 
@@ -47,14 +49,18 @@ B = REAL_BENCH
 class PrivateWorker:
     """The real worker in its own mount namespace, its data dir a tmpfs only it sees."""
 
-    def __init__(self, tmp: Path, zenoh_port: int, max_s: float = 200.0) -> None:
+    def __init__(self, tmp: Path, zenoh_port: int, identity: Path,
+                 max_s: float = 200.0) -> None:
         self.data_dir = tmp / "worker-private"
         self.data_dir.mkdir()
         cfg = yaml.safe_load((REPO / "configs/benches/virtual.yaml").read_text())
         cfg["link"]["channel"] = f"ns-{os.getpid()}-{zenoh_port}"
         cfg["zenoh"] = {"connect": [f"tcp/127.0.0.1:{zenoh_port}"],
-                        "listen": [f"tcp/127.0.0.1:{free_port()}"]}
+                        "listen": [f"tcp/127.0.0.1:{free_port()}"],
+                        "identity": str(identity)}  # its own folder (not its data dir)
         cfg["data_dir"] = str(self.data_dir)
+        # the tmpfs below holds 256 MiB: enough for these short runs, not the defaults
+        cfg["storage"] = {"min_free_start_mb": 64, "low_free_mb": 32, "min_free_run_mb": 16}
         cfg["loop"]["realtime"] = {"cpu_affinity": None, "sched_fifo": False,
                                    "lock_memory": False}
         cfg_path = tmp / "private-bench.yaml"
@@ -110,7 +116,8 @@ def _files(b: Backend, run_id: str) -> dict[str, Any]:
 def test_uploaded_cycle_run_copied_over_zenoh_and_resumed(tmp_path: Path) -> None:
     zport = free_port()
     settings = make_settings(tmp_path / "backend", zport)
-    worker = PrivateWorker(tmp_path, zport)
+    worker = PrivateWorker(tmp_path, zport,
+                           credentials_dir(settings) / zenoh_auth.worker_identity(B))
     try:
         with TestClient(create_app(settings)) as client:
             b = _backend(settings, zport, client, fresh=True)

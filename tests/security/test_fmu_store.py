@@ -22,7 +22,9 @@ import yaml  # type: ignore[import-untyped]
 from fastapi.testclient import TestClient
 
 from backend.app import create_app
+from backend.zenoh_identity import credentials_dir
 from realtime_worker import contract as c
+from realtime_worker.io import zenoh_auth
 from tests.backend.conftest import REAL_BENCH, Backend, make_settings, short_cycle_csv
 from tests.helpers import free_port, wait_for
 
@@ -317,7 +319,8 @@ def test_run_with_a_stored_fmu_on_a_worker_with_a_private_disk(tmp_path: Path,
     pytest.importorskip("tests.backend.test_no_shared_disk")
     zport = free_port()
     settings = make_settings(tmp_path / "backend", zport, rpc_timeout_s=10.0)
-    worker = PrivateWorker(tmp_path, zport)
+    worker = PrivateWorker(tmp_path, zport,
+                           credentials_dir(settings) / zenoh_auth.worker_identity(B))
     try:
         with TestClient(create_app(settings)) as client:
             b = Backend(client, settings, zport)
