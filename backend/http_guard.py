@@ -25,7 +25,8 @@ from urllib.parse import urlsplit
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from backend.settings import Settings, is_loopback
+from backend.settings import Settings
+from realtime_worker.io.zenoh_config import is_loopback
 
 CONSOLE_CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; "
                "img-src 'self' data: blob:; connect-src 'self'; frame-src 'self'; "

@@ -6,7 +6,6 @@ safety rule applied before anything listens.
 
 from __future__ import annotations
 
-import ipaddress
 from pathlib import Path
 from typing import Any, Literal
 
@@ -14,6 +13,7 @@ from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from realtime_worker.contract.rpc import MAX_FMU_BYTES
+from realtime_worker.io.zenoh_config import is_loopback
 
 
 class BindRefused(RuntimeError):
@@ -153,15 +153,6 @@ class Settings(BaseSettings):
             f"http://{self.rerun_bind}:{self.rerun_web_port}/"
             f"?url={self.rerun_grpc_url}"
         )
-
-
-def is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def check_bind(settings: Settings) -> None:

@@ -76,15 +76,19 @@ def _check_endpoint(ep: str, *, listen: bool) -> str:
     return ep
 
 
-def _on_loopback(ep: str) -> bool:
-    m = _ENDPOINT_RE.fullmatch(ep)
-    host = m["host"].strip("[]") if m else ""
+def is_loopback(host: str) -> bool:
+    """A host name or address that names this machine's loopback only."""
     if host == "localhost":
         return True
     try:
-        return ipaddress.ip_address(host).is_loopback
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
     except ValueError:
         return False
+
+
+def _on_loopback(ep: str) -> bool:
+    m = _ENDPOINT_RE.fullmatch(ep)
+    return is_loopback(m["host"]) if m else False
 
 
 class ZenohTls(BaseModel):
