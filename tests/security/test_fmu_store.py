@@ -182,7 +182,7 @@ def test_only_an_admin_uploads_and_deletes_operators_list(backend: Backend,
      MAPPING, "not a readable FMU"),
     (lambda fmu: fmu, yaml.safe_dump({**GOOD, "inputs": {**GOOD["inputs"], "speed_rad_s": "n"}}),
      "input speed_rad_s: variable 'n' not in the FMU"),
-    (lambda fmu: fmu, "inputs: [", "FMU mapping uploaded with the FMU: cannot read"),
+    (lambda fmu: fmu, "inputs: [", "FMU mapping uploaded with the FMU is not valid YAML at line 1"),
 ])
 def test_upload_of_an_unusable_fmu_is_refused_with_the_reason(
         backend: Backend, toy_fmu: bytes, make: Callable[[bytes], bytes], mapping: str,
