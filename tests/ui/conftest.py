@@ -86,6 +86,7 @@ class Stack:
         self.server = uvicorn.Server(config)
         self.thread = threading.Thread(target=self.server.run, name="uvicorn", daemon=True)
         self.worker: subprocess.Popen[bytes] | None = None
+        self._clients: dict[str, httpx.Client] = {}  # per stack: stop() closes them
 
     def start(self) -> None:
         self.thread.start()
@@ -120,8 +121,6 @@ class Stack:
         wait_for(lambda: self.api("otto").get(f"/api/benches/{self.bench}").status_code == 200
                  and self.api("otto").get(f"/api/benches/{self.bench}").json()["alive"],
                  30.0, f"{WORKER} worker alive")
-
-    _clients: dict[str, httpx.Client] = {}
 
     def api(self, user: str) -> httpx.Client:
         """An httpx client logged in as `user` (for set-up and checks, not for what the UI does)."""
