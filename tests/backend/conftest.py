@@ -18,7 +18,12 @@ from fastapi.testclient import TestClient
 
 from backend.app import create_app
 from backend.settings import Settings
-from backend.zenoh_identity import configured, credentials_dir, with_default_identity
+from backend.zenoh_identity import (
+    BACKEND_IDENTITY,
+    configured,
+    credentials_dir,
+    with_default_identity,
+)
 from realtime_worker.io import zenoh_auth
 from tests.helpers import free_port, wait_for
 
@@ -77,8 +82,11 @@ class Backend:
     def worker_identity(self, bench: str) -> Path | None:
         """The worker identity folder of ``bench`` made with the backend's own first-start
         credentials (`make_settings`), None when the backend runs otherwise."""
-        folder = credentials_dir(self.settings) / zenoh_auth.worker_identity(bench)
-        return None if configured(self.settings) or not folder.is_dir() else folder
+        own = credentials_dir(self.settings)
+        folder = own / zenoh_auth.worker_identity(bench)
+        default = (not configured(self.settings)
+                   or self.settings.zenoh_identity == own / BACKEND_IDENTITY)
+        return folder if default and folder.is_dir() else None
 
     def start_worker(self, bench: str = "b1", cycle_s: float = 2.0, speed: float = 1.0,
                      max_s: float = 60.0) -> subprocess.Popen[bytes]:
