@@ -26,7 +26,8 @@ def test_forged_run_id_writes_no_rrd_outside_the_runs_folder(tmp_path: Path) -> 
     with TestClient(create_app(settings)) as client:
         Backend(client, settings, zport)
         bridge = client.app.state.services.bridge  # type: ignore[attr-defined]
-        forged = ["../../escaped", "../escaped2", "/tmp/abs-escape", ".hidden"]
+        absolute = tmp_path / "abs-escape"  # outside the runs folder, this test's own
+        forged = ["../../escaped", "../escaped2", str(absolute), ".hidden"]
         for run_id in forged:
             bridge.on_status("b1", {"run_id": run_id, "state": "running", "t_s": 1.0})
             bridge.on_event("b1", {"run_id": run_id, "kind": "alarm", "severity": "critical",
@@ -40,7 +41,7 @@ def test_forged_run_id_writes_no_rrd_outside_the_runs_folder(tmp_path: Path) -> 
     outside = [p for p in tmp_path.rglob("*") if "escape" in p.name or p.suffix == ".rrd"
                and not p.resolve().is_relative_to(runs)]
     assert outside == [], outside
-    assert not Path("/tmp/abs-escape").exists()
+    assert not absolute.exists() and not absolute.with_suffix(".rrd").exists()
     assert [p.name for p in settings.runs_dir.iterdir()] == [good]
 
 
