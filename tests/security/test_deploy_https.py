@@ -28,6 +28,13 @@ def _env(tmp: Path, **extra: str) -> dict[str, str]:
     return {**os.environ, **settings_env(settings), "PYTHONPATH": str(REPO), **extra}
 
 
+def _healthy(c: httpx.Client) -> bool:
+    try:
+        return c.get("/api/health").status_code == 200
+    except httpx.ConnectError:
+        return False
+
+
 def test_https_only_secure_cookie_and_https_link(tmp_path: Path) -> None:
     cert = zenoh_auth.make_certificates(tmp_path / "creds", "backend", ["127.0.0.1"])
     env = _env(tmp_path, HEVBENCH_TLS_CERT=str(cert / "cert.pem"),
@@ -44,7 +51,8 @@ def test_https_only_secure_cookie_and_https_link(tmp_path: Path) -> None:
         assert link[0].startswith(f"https://127.0.0.1:{port}/"), link[0]
         ca = ssl.create_default_context(cafile=str(cert / "ca.pem"))
         with httpx.Client(base_url=f"https://127.0.0.1:{port}", verify=ca) as c:
-            wait_for(lambda: c.get("/api/health").status_code == 200, 60.0, "HTTPS health")
+            # the link is logged during app start-up, before uvicorn listens: refused until then
+            wait_for(lambda: _healthy(c), 60.0, "HTTPS health")
             r = c.get("/api/auth/token", params={"token": link[1]})
             assert r.status_code == 200, r.text
             assert "Secure" in r.headers["set-cookie"], r.headers["set-cookie"]
