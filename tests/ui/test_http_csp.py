@@ -11,6 +11,7 @@ from typing import Any
 
 from playwright.sync_api import expect
 
+from tests.helpers import wait_for
 from tests.ui.conftest import SWIFTSHADER_ARGS, Stack, _launch, login, shot
 
 SHOTS = Path("/work/notes/shots")
@@ -28,15 +29,25 @@ def test_console_and_viewer_run_under_the_csp(playwright_instance: Any, stack: S
         page = ctx.new_page()
         page.set_default_timeout(30_000)
         violations: list[str] = []
-        page.on("console", lambda m: violations.append(m.text)
+        page.on("console", lambda m: violations.append(f"{m.text} @ {m.location}")
                 if "Content Security Policy" in m.text else None)
         login(page, stack, "otto")
         for view in ("benches", "params", "cycles", "history"):
             page.goto(f"{stack.url}/#/{view}")
             page.wait_for_load_state("networkidle")
+        # the console shows the viewer once a run sends data ("Waiting for a run" before)
+        api = stack.api("otto")
+        if stack.bench_state() in ("finished", "aborted", "failed", "fault"):
+            assert api.post(f"/api/benches/{stack.bench}/reset").status_code == 200
+        wait_for(lambda: stack.bench_state() == "idle", 30.0, "bench idle")
+        r = api.post(f"/api/benches/{stack.bench}/runs", json={"cycle": "nedc"})
+        assert r.status_code == 201, r.text
         page.goto(f"{stack.url}/#/console/{stack.bench}")
-        expect(page.frame_locator("#rerun").locator("canvas")).to_be_visible(timeout=60_000)
+        expect(page.frame_locator("#rerun").locator("canvas")).to_be_visible(timeout=90_000)
         page.wait_for_timeout(3000)
+        # the progress bar's width is set through the CSSOM (a style attribute is blocked)
+        wait_for(lambda: page.locator(".progress-fill").first.evaluate("e => e.style.width")
+                 not in ("", "0%", "0.0%"), 30.0, "the cycle progress bar filled", poll_s=0.5)
         _copy(shot(page, "http-csp-console-viewer"), "console-viewer")
         # The only requests any policy blocks are the viewer's own calls off the machine
         # (its release check and analytics, blocked by the viewer relay's policy).
@@ -52,6 +63,13 @@ def test_console_and_viewer_run_under_the_csp(playwright_instance: Any, stack: S
         ctx.close()
     finally:
         browser.close()
+        api = stack.api("otto")
+        if stack.bench_state() in ("running", "paused", "starting"):
+            api.post(f"/api/benches/{stack.bench}/abort")
+        if stack.bench_state() not in ("idle", "offline"):
+            wait_for(lambda: stack.bench_state() in ("aborted", "finished", "failed", "fault",
+                                                     "idle"), 30.0, "run ended")
+            api.post(f"/api/benches/{stack.bench}/reset")
 
 
 def test_admin_ends_a_users_sessions_from_the_users_page(page: Any, stack: Stack) -> None:
