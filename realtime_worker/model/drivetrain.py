@@ -33,6 +33,9 @@ from __future__ import annotations
 import math
 
 INF = math.inf
+# A slip smaller than this is rounding of a just-released lock (speeds of a few hundred rad/s
+# carry ~1e-13 of it): it keeps the friction direction the coupling already has.
+SLIP_EPS_RAD_S = 1e-9
 
 
 class Coupling:
@@ -49,6 +52,13 @@ class Coupling:
         # direction of the friction torque while slipping; set from the required torque when
         # a locked coupling breaks away at zero slip
         self.slip_dir = 0.0
+
+    def release(self, direction: float) -> None:
+        """Unlock on purpose (an ECU opening a locked clutch to slip it): at zero slip the
+        friction torque acts in ``direction`` (+1: the upper body drives the lower one) until
+        the slip itself gives the sign, never in the stale direction of an earlier slip."""
+        self.locked = False
+        self.slip_dir = direction
 
 
 class DrivetrainState:
@@ -67,6 +77,7 @@ class DrivetrainState:
         "f_gbloss_applied_n",
         "t_ice_applied_nm",
         "join_loss_j",
+        "slip_loss_w",
         "w_ice_mean",
         "w_em_mean",
         "v_mean",
@@ -85,6 +96,7 @@ class DrivetrainState:
         self.f_gbloss_applied_n = 0.0
         self.t_ice_applied_nm = 0.0
         self.join_loss_j = 0.0
+        self.slip_loss_w = 0.0  # slip power of the couplings that slipped in the last step
         self.w_ice_mean = 0.0  # mean speeds of the last step, before any lock-up join
         self.w_em_mean = 0.0
         self.v_mean = 0.0
@@ -153,7 +165,7 @@ def _solve(
     # Slipping couplings transmit capacity * sign(slip); with zero slip, no torque yet.
     if not k0.locked:
         k0.slip_rad_s = s.w_ice - s.w_em
-        if k0.slip_rad_s != 0.0:
+        if abs(k0.slip_rad_s) > SLIP_EPS_RAD_S:
             k0.slip_dir = _sgn(k0.slip_rad_s)
         k0.torque_nm = k0.capacity_nm * k0.slip_dir
     slip_on_em = 0.0  # torque leaving the EM body through slipping clutches
@@ -161,7 +173,7 @@ def _solve(
     for c in cl:
         if not c.locked:
             c.slip_rad_s = s.w_em - c.ratio * s.v
-            if c.slip_rad_s != 0.0:
+            if abs(c.slip_rad_s) > SLIP_EPS_RAD_S:
                 c.slip_dir = _sgn(c.slip_rad_s)
             c.torque_nm = c.capacity_nm * c.slip_dir
             slip_on_em += c.torque_nm
@@ -280,6 +292,15 @@ def _integrate_and_join(
     s.w_ice_mean = 0.5 * (w_ice0 + s.w_ice)
     s.w_em_mean = 0.5 * (w_em0 + s.w_em)
     s.v_mean = 0.5 * (v0 + s.v)
+    # slip power of this step, from the couplings that slipped in it (before any lock-up
+    # below: a coupling that locks at the end of the step still slipped during it)
+    slip_w = 0.0
+    if not k0.locked:
+        slip_w += k0.torque_nm * (s.w_ice_mean - s.w_em_mean)
+    for c in cl:
+        if not c.locked:
+            slip_w += c.torque_nm * (s.w_em_mean - c.ratio * s.v_mean)
+    s.slip_loss_w = slip_w
     s.join_loss_j = 0.0
     # Lock-up: a slipping coupling whose slip changed sign (or vanished) within the step.
     if not k0.locked and k0.capacity_nm > 0.0:

@@ -30,6 +30,9 @@ from realtime_worker.model.gearbox_oil import GearboxOil
 from realtime_worker.model.params import ClutchParams, GearboxKind, GearboxParams
 
 NO_SYNC = -1.0  # sync_target_rad_s when no speed synchronisation is requested
+# pedal margin of the shift schedule's hysteresis: an upshift lands above the downshift line
+# of the pedal plus this much (the old rule, 5 % above the line of the same pedal, hunted)
+UPSHIFT_PEDAL_MARGIN = 0.2
 
 
 class ShiftPhase(Enum):
@@ -111,7 +114,13 @@ class Gearbox:
         )
         n = len(p.ratios)
         w = self._k[g] * v_mps
-        if g < n and w > up and self._k[g + 1] * v_mps >= max(min_input_rad_s, down * 1.05):
+        # the next gear must stay above the downshift line of a somewhat firmer pedal too:
+        # an upshift at a light pedal (a cruise between two accelerations) followed by the
+        # driver pressing on would otherwise shift straight back down (hunting 3-4-3-4)
+        p_firm = min(pedal + UPSHIFT_PEDAL_MARGIN, 1.0)
+        down_firm = p.downshift_rad_s_at_pedal0 + p_firm * (
+            p.downshift_rad_s_at_pedal1 - p.downshift_rad_s_at_pedal0)
+        if g < n and w > up and self._k[g + 1] * v_mps >= max(min_input_rad_s, down_firm):
             return g + 1
         if g > 1 and w < down:
             return g - 1
@@ -242,51 +251,55 @@ class Gearbox:
         act.capacity_nm = cap if cap < cap_max else cap_max
 
     def _dct_shift(self, dt: float, v: float, w_in: float, t_dem: float, cap_max: float) -> None:
+        """One step of a clutch-to-clutch shift. Until the handover (end of the torque phase)
+        the off-going clutch is the active one; after it, the active clutch is the on-coming
+        one, which carries the torque while it synchronises the input (inertia phase)."""
         p = self.p
-        off = self.clutches[self.active]
-        on_i = 1 - self.active
-        on = self.clutches[on_i]
+        act = self.clutches[self.active]
+        other_i = 1 - self.active
+        other = self.clutches[other_i]
         mag = abs(t_dem)
         c_on = min(max(mag * 1.2, 30.0), cap_max)
-        w_target = on.ratio * v
         off_gear = self.shaft_gear[self.active]
         self.phase_timer_s += dt
-        if self.phase is ShiftPhase.TORQUE:
+        if self.phase is ShiftPhase.TORQUE:  # act: off-going, other: on-coming
             lam = self.phase_timer_s / p.torque_phase_s
             if lam > 1.0:
                 lam = 1.0
-            on.capacity_nm = lam * c_on
-            off.capacity_nm = (1.0 - lam) * min(max(mag * 1.3, 30.0), cap_max)
+            other.capacity_nm = lam * c_on
+            act.capacity_nm = (1.0 - lam) * min(max(mag * 1.3, 30.0), cap_max)
             if lam >= 1.0:
-                off.capacity_nm = 0.0
-                off.locked = False
-                self.active = on_i
+                act.capacity_nm = 0.0
+                act.locked = False
+                self.active = other_i
                 self.phase_timer_s = 0.0
-                if self.sync_first or on.locked:
+                if self.sync_first or other.locked:
                     self._finish()
                 else:
                     self.phase = ShiftPhase.SYNC
             return
-        # SYNC: the clutch carrying torque slips while the input is synchronised
-        self.sync_target_rad_s = w_target
-        if self.sync_first and (self.target_gear > off_gear) == (t_dem > 0.0):
-            # The torque changed direction during the inertia phase (e.g. the driver pressed
-            # the pedal in a coast upshift): the off-going clutch would now pull the wrong
-            # way, so hand over first and synchronise through the on-coming clutch.
-            self.sync_first = False
-            self.phase = ShiftPhase.TORQUE
-            self.phase_timer_s = 0.0
-            return
-        if self.sync_first:
-            off.capacity_nm = min(max(mag, 10.0), cap_max)
-            off.locked = False
-            if abs(w_in - w_target) < 3.0 or self.phase_timer_s > 1.5:
+        if self.sync_first:  # inertia phase before the handover: act (off-going) slips
+            self.sync_target_rad_s = other.ratio * v
+            if (self.target_gear > off_gear) == (t_dem > 0.0):
+                # The torque changed direction during the inertia phase (e.g. the driver
+                # pressed the pedal in a coast upshift): the off-going clutch would now pull
+                # the wrong way, so hand over first and synchronise through the on-coming one.
+                self.sync_first = False
                 self.phase = ShiftPhase.TORQUE
                 self.phase_timer_s = 0.0
-        else:
-            on.capacity_nm = c_on
-            if on.locked or self.phase_timer_s > 1.5:
-                self._finish()
+                return
+            act.capacity_nm = min(max(mag, 10.0), cap_max)
+            if act.locked:  # the input speeds up (downshift) or slows down (upshift)
+                act.release(1.0 if other.ratio > act.ratio else -1.0)
+            if abs(w_in - self.sync_target_rad_s) < 3.0 or self.phase_timer_s > 1.5:
+                self.phase = ShiftPhase.TORQUE
+                self.phase_timer_s = 0.0
+            return
+        # inertia phase after the handover: act (on-coming, now active) slips until it locks
+        self.sync_target_rad_s = act.ratio * v
+        act.capacity_nm = c_on
+        if act.locked or self.phase_timer_s > 1.5:
+            self._finish()
 
     def _simple_shift(self, dt: float, v: float, w_in: float, t_dem: float, cap_max: float) -> None:
         p = self.p

@@ -189,16 +189,12 @@ class ClutchedDriveline:
         e.aux += t_alt * d.w_ice_mean * dt_s
         ice.finish(dt_s, d.w_ice_mean, d.v_mean, e)
         vm = d.v_mean
-        slip_w = 0.0
-        if not d.k0.locked:
-            slip_w += d.k0.torque_nm * (d.w_ice_mean - d.w_em_mean)
+        slip_w = d.slip_loss_w
         t_cl = 0.0
         f_tr = 0.0
         for c in self.clutches:
             t_cl += c.torque_nm
             f_tr += c.torque_nm * c.ratio
-            if not c.locked:
-                slip_w += c.torque_nm * (d.w_em_mean - c.ratio * vm)
         self.slip_w = slip_w
         self.t_clutch_nm = t_cl
         self.f_traction_n = f_tr - d.f_gbloss_applied_n
