@@ -21,7 +21,7 @@ from realtime_worker.contract.runspec import IceModel, StartTempC, applies_probl
 from realtime_worker.contract.units import KMH_PER_MPS, RAD_S_PER_RPM, ZERO_C_K
 from realtime_worker.io import yaml_unique
 from realtime_worker.io.map_files import MapFileError, load_map_set
-from realtime_worker.model import gearbox_oil
+from realtime_worker.model import gearbox_oil, sizing
 from realtime_worker.model.maps import Table1D, Table2D
 from realtime_worker.model.params import (
     BatteryParams,
@@ -238,6 +238,15 @@ class StrategyCfg(_Strict):
         return self
 
 
+class HybridisationCfg(_Strict):
+    """Size the EM (and battery, and with ``keep: total_power`` the ICE) for a degree of
+    hybridisation P_EM / (P_EM + P_ICE) from the vehicle's own maps (model/sizing.py)."""
+
+    doh: Annotated[float, Field(gt=0, lt=1)]
+    keep: Literal["ice_power", "total_power"] = "ice_power"
+    battery: Literal["scale", "keep"] = "scale"  # scale: energy and power with the EM
+
+
 class VehicleCfg(_Strict):
     name: str
     description: str = ""
@@ -254,6 +263,7 @@ class VehicleCfg(_Strict):
     driving_clutch: ClutchCfg
     gearbox: GearboxCfg
     strategy: StrategyCfg | None = None
+    hybridisation: HybridisationCfg | None = None
 
     @model_validator(mode="after")
     def _topology_parts(self) -> VehicleCfg:
@@ -268,7 +278,8 @@ class VehicleCfg(_Strict):
             if missing:
                 raise ValueError(f"topology parallel_p2 needs sections: {', '.join(missing)}")
         else:
-            extra = [k for k, v in hybrid_parts.items() if v is not None]
+            extra = [k for k, v in {**hybrid_parts, "hybridisation": self.hybridisation}.items()
+                     if v is not None]
             if extra:
                 raise ValueError("topology conventional must not have sections: "
                                  f"{', '.join(extra)}")
@@ -430,6 +441,10 @@ def to_params(cfg: VehicleCfg, source: str = "<vehicle>") -> VehicleParams:
         )
     if cfg.k0 is not None:
         k0 = ClutchParams(**cfg.k0.model_dump())
+    h = cfg.hybridisation
+    if h is not None and em is not None and bat is not None:
+        em, bat, ice = sizing.hybridise(em, bat, ice, h.doh, sizing.KeepPower(h.keep),
+                                        h.battery == "scale")
     g = cfg.gearbox
     gm = _maps(g.loss_maps, source)
     n = len(g.ratios)

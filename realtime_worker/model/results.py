@@ -11,6 +11,7 @@ import math
 from bisect import bisect_left, bisect_right
 from typing import Any
 
+from realtime_worker.model import sizing
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.simulation import CHANNEL_INDEX, Simulation
@@ -116,6 +117,8 @@ class RunSummary:
         return {
             "vehicle": vp.name,
             "topology": vp.topology.value,
+            "degree_of_hybridisation": (sizing.degree_of_hybridisation(vp.em, vp.ice)
+                                        if vp.em is not None else 0.0),
             "cycle": self.cycle.name,
             "dt_s": self.dt_s,
             "duration_s": duration,
