@@ -8,6 +8,9 @@ sources:
 topology: parallel_p2
 conventional_twin: golf_tsi_conventional.yaml
 soc_init: 0.51  # middle of the load-increase band 0.50-0.52
+# degree of hybridisation P_EM / (P_EM + P_ICE): 75 / 185 = 0.405 as given; another DoH
+# scales EM, battery and strategy limits (docs/vehicle_data.md, "Degree of hybridisation"):
+# hybridisation: {doh: 0.15, keep: ice_power, battery: scale}
 body:
   mass_kg: 1615            # kerb mass 1540 kg + 75 kg driver (test mass)
   rot_mass_coeff: 1.03     # wheels, brakes, axle; ICE and EM inertias are explicit

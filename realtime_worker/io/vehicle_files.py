@@ -441,10 +441,11 @@ def to_params(cfg: VehicleCfg, source: str = "<vehicle>") -> VehicleParams:
         )
     if cfg.k0 is not None:
         k0 = ClutchParams(**cfg.k0.model_dump())
+    strategy = None if cfg.strategy is None else strategy_params(cfg.strategy)
     h = cfg.hybridisation
-    if h is not None and em is not None and bat is not None:
-        em, bat, ice = sizing.hybridise(em, bat, ice, h.doh, sizing.KeepPower(h.keep),
-                                        h.battery == "scale")
+    if h is not None and em is not None and bat is not None and strategy is not None:
+        em, bat, ice, strategy = sizing.hybridise(em, bat, ice, strategy, h.doh,
+                                                  sizing.KeepPower(h.keep), h.battery == "scale")
     g = cfg.gearbox
     gm = _maps(g.loss_maps, source)
     n = len(g.ratios)
@@ -475,7 +476,7 @@ def to_params(cfg: VehicleCfg, source: str = "<vehicle>") -> VehicleParams:
         k0=k0,
         driving_clutch=ClutchParams(**cfg.driving_clutch.model_dump()),
         gearbox=gearbox,
-        strategy=None if cfg.strategy is None else strategy_params(cfg.strategy),
+        strategy=strategy,
         soc_init=cfg.soc_init,
     )
 

@@ -9,6 +9,10 @@ of design studies, e.g. FASTSim's power-based scaling of its components):
 * EM by ``s_em = P_EM,target / P_EM``: torque limit x s_em at every speed (same base and
   maximum speed); the efficiency maps keep their value at the same *relative* torque, i.e.
   eta_scaled(w, T) = eta(w, T / s_em); rotor inertia x s_em.
+* the HEV strategy's power thresholds with the EM (electric-driving power limit and its
+  hysteresis, the load-increase power limit): they say how much of the drive the EM takes,
+  so a smaller EM gets a lower limit; the torque figures (start reserve, minimum
+  load-increase torque) are what the ICE start and charging need and stay;
 * battery with the EM (``battery: scale``): nominal energy and both power limits x s_em, so
   the C-rate the EM asks of it and the electric range per EM power stay the same;
   ``battery: keep`` leaves it as it is.
@@ -24,7 +28,7 @@ from dataclasses import replace
 from enum import Enum
 
 from realtime_worker.model.maps import Table1D, Table2D
-from realtime_worker.model.params import BatteryParams, EmParams, IceParams
+from realtime_worker.model.params import BatteryParams, EmParams, IceParams, StrategyParams
 
 
 class KeepPower(Enum):
@@ -84,9 +88,17 @@ def scale_ice(ice: IceParams, s: float) -> IceParams:
                    fuel_rate=_scale_torque_axis(ice.fuel_rate, s, s))
 
 
-def hybridise(em: EmParams, bat: BatteryParams, ice: IceParams, doh: float, keep: KeepPower,
-              scale_battery_with_em: bool) -> tuple[EmParams, BatteryParams, IceParams]:
-    """The EM, battery and ICE scaled to the degree of hybridisation ``doh`` (0 < doh < 1)."""
+def scale_strategy(st: StrategyParams, s: float) -> StrategyParams:
+    return replace(st, e_drive_power_max_w=st.e_drive_power_max_w * s,
+                   e_drive_hysteresis_w=st.e_drive_hysteresis_w * s,
+                   load_increase_power_max_w=st.load_increase_power_max_w * s)
+
+
+def hybridise(em: EmParams, bat: BatteryParams, ice: IceParams, st: StrategyParams, doh: float,
+              keep: KeepPower, scale_battery_with_em: bool
+              ) -> tuple[EmParams, BatteryParams, IceParams, StrategyParams]:
+    """EM, battery, ICE and strategy scaled to the degree of hybridisation ``doh``
+    (0 < doh < 1)."""
     if not 0.0 < doh < 1.0:
         raise ValueError(f"degree of hybridisation must be within (0, 1), got {doh}")
     p_em = em_power_w(em)
@@ -100,4 +112,4 @@ def hybridise(em: EmParams, bat: BatteryParams, ice: IceParams, doh: float, keep
     s_em = p_em_target / p_em
     if scale_battery_with_em:
         bat = scale_battery(bat, s_em)
-    return scale_em(em, s_em), bat, ice
+    return scale_em(em, s_em), bat, ice, scale_strategy(st, s_em)

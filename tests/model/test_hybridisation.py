@@ -39,7 +39,8 @@ def test_default_p2_has_the_doh_of_its_ratings(hev: VehicleParams) -> None:
 def test_mild_p2_keeps_the_ice_and_sizes_em_and_battery(hev: VehicleParams) -> None:
     """DoH 0.2 with the ICE kept: P_EM = 0.2 / 0.8 x 110 kW = 27.5 kW, s = 27.5 / 75; the
     battery follows: 8.7 kWh x s = 3.19 kWh, power limits x s; torque x s at every speed and
-    the same efficiency at the same relative torque."""
+    the same efficiency at the same relative torque; the strategy's electric-driving and
+    load-increase power limits x s."""
     assert hev.em is not None and hev.battery is not None
     vp = _with(0.2)
     assert vp.em is not None and vp.battery is not None
@@ -60,6 +61,11 @@ def test_mild_p2_keeps_the_ice_and_sizes_em_and_battery(hev: VehicleParams) -> N
             assert vp.em.eff_generator(w, s * t) == pytest.approx(hev.em.eff_generator(w, t))
     assert vp.em.inertia_kg_m2 == pytest.approx(s * hev.em.inertia_kg_m2)
     assert vp.em.max_speed_rad_s == hev.em.max_speed_rad_s
+    assert vp.strategy is not None and hev.strategy is not None
+    assert vp.strategy.e_drive_power_max_w == pytest.approx(s * hev.strategy.e_drive_power_max_w)
+    assert vp.strategy.load_increase_power_max_w == pytest.approx(
+        s * hev.strategy.load_increase_power_max_w)
+    assert vp.strategy.start_reserve_nm == hev.strategy.start_reserve_nm
 
 
 def test_total_power_kept_shrinks_the_ice_at_the_same_bsfc(hev: VehicleParams) -> None:
@@ -99,3 +105,27 @@ def test_conventional_vehicle_refuses_a_hybridisation_section() -> None:
     d["hybridisation"] = {"doh": 0.2}
     with pytest.raises(VehicleConfigError, match="hybridisation"):
         parse_vehicle(d, "test")
+
+
+def test_doh_sweep_tool_writes_its_table_and_plot(tmp_path: Any) -> None:
+    """tools/doh_sweep.py as a user runs it (a short urban trace, two DoH values): one row
+    per DoH with the EM power it asked for, and the plot."""
+    import csv
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[2]
+    cycle = tmp_path / "short.csv"
+    cycle.write_text("time_s,speed_kmh\n0,0\n2,0\n12,40\n22,40\n30,0\n32,0\n")
+    r = subprocess.run([sys.executable, str(repo / "tools/doh_sweep.py"), "--cycle", str(cycle),
+                        "--doh", "0.15", "0.4", "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = list(csv.DictReader(open(tmp_path / "out" / "doh_sweep.csv")))
+    assert [float(x["doh"]) for x in rows] == [0.15, 0.4]
+    for x in rows:  # P_EM = DoH / (1 - DoH) x 110 kW with the ICE kept
+        d = float(x["doh"])
+        assert float(x["p_em_kw"]) == pytest.approx(d / (1 - d) * 110.0, rel=1e-3)
+        assert abs(float(x["energy_balance_residual_share"])) < 1e-6
+    assert (tmp_path / "out" / "doh_sweep.png").stat().st_size > 10_000
