@@ -14,6 +14,7 @@ from typing import Any
 from realtime_worker.model import sizing
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.hev_ecu import HevMode
+from realtime_worker.model.ice_lines import G_KWH_PER_KG_J
 from realtime_worker.model.simulation import CHANNEL_INDEX, Simulation
 
 TRACE_TOL_KMH = 2.0  # regulation-style tolerance band: +-2 km/h ...
@@ -22,6 +23,12 @@ _I_T = CHANNEL_INDEX["time_s"]
 _I_V = CHANNEL_INDEX["speed_mps"]
 _I_VT = CHANNEL_INDEX["speed_target_mps"]
 _I_MODE = CHANNEL_INDEX["hev_mode"]
+_I_FUEL = CHANNEL_INDEX["fuel_rate_kg_s"]
+_I_W_ICE = CHANNEL_INDEX["ice_speed_rad_s"]
+_I_T_ICE = CHANNEL_INDEX["ice_torque_nm"]
+# ICE operating points below this brake power are left out of the mean BSFC (at idle the
+# BSFC goes to infinity: it says nothing about where the strategy runs the engine)
+BSFC_MIN_POWER_W = 1e3
 _MODES = tuple(HevMode)
 
 
@@ -56,7 +63,8 @@ def completion_pct(t_s: float, cycle_duration_s: float, finished: bool = False) 
 
 
 class RunSummary:
-    __slots__ = ("cycle", "dt_s", "n", "err_max_kmh", "err_sq_sum", "violations", "mode_steps")
+    __slots__ = ("cycle", "dt_s", "n", "err_max_kmh", "err_sq_sum", "violations", "mode_steps",
+                 "bsfc_sum", "bsfc_n", "bsfc_fuel_kg_s", "bsfc_power_w")
 
     def __init__(self, cycle: Cycle, dt_s: float) -> None:
         self.cycle = cycle
@@ -66,6 +74,10 @@ class RunSummary:
         self.err_sq_sum = 0.0
         self.violations = 0
         self.mode_steps = [0] * len(_MODES)
+        self.bsfc_sum = 0.0  # sum of BSFC [kg/J] over the fuelled steps above the power floor
+        self.bsfc_n = 0
+        self.bsfc_fuel_kg_s = 0.0  # ... and of their fuel rate and brake power
+        self.bsfc_power_w = 0.0
 
     def add(self, s: tuple[float, ...]) -> None:
         self.n += 1
@@ -82,6 +94,14 @@ class RunSummary:
             if v < lo - tol or v > hi + tol:
                 self.violations += 1
         self.mode_steps[int(s[_I_MODE])] += 1
+        fuel = s[_I_FUEL]
+        if fuel > 0.0:
+            power = s[_I_T_ICE] * s[_I_W_ICE]
+            if power > BSFC_MIN_POWER_W:
+                self.bsfc_sum += fuel / power
+                self.bsfc_n += 1
+                self.bsfc_fuel_kg_s += fuel
+                self.bsfc_power_w += power
 
     def finish(self, sim: Simulation, wall_time_s: float) -> dict[str, Any]:
         e = sim.energy
@@ -135,6 +155,12 @@ class RunSummary:
             "electric_energy_kwh": (e.bat_start - e.bat_end) / 3.6e6,
             "mode_time_share": {m.name.lower(): self.mode_steps[m.value] / n for m in _MODES},
             "ice_starts": sim.ice.starts,
+            # where the strategy runs the ICE (above BSFC_MIN_POWER_W): the time-weighted mean
+            # BSFC, and fuel per work of those points (work-weighted)
+            "ice_bsfc_time_mean_g_kwh": (self.bsfc_sum / self.bsfc_n * G_KWH_PER_KG_J
+                                         if self.bsfc_n else None),
+            "ice_bsfc_work_mean_g_kwh": (self.bsfc_fuel_kg_s / self.bsfc_power_w
+                                         * G_KWH_PER_KG_J if self.bsfc_n else None),
             "gear_shifts": sim.gearbox.shifts,
             "speed_error_max_kmh": self.err_max_kmh,
             "speed_error_rms_kmh": math.sqrt(self.err_sq_sum / n),

@@ -12,9 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from realtime_worker.contract.units import KMH_PER_MPS, RPM_PER_RAD_S  # noqa: E402
-from realtime_worker.io.map_files import read_map_file  # noqa: E402
-from realtime_worker.io.vehicle_files import PROJECT_ROOT  # noqa: E402
 from realtime_worker.model.hev_ecu import HevMode  # noqa: E402
+from realtime_worker.model.ice_lines import bsfc_g_kwh, optimal_line  # noqa: E402
 from realtime_worker.model.params import VehicleParams  # noqa: E402
 from realtime_worker.model.simulation import CHANNEL_INDEX  # noqa: E402
 
@@ -58,35 +57,38 @@ def fig7_trace(path: Path, rows: list[tuple[float, ...]], summary: dict[str, Any
 
 
 def fig5_operating_points(
-    path: Path, vp: VehicleParams, runs: list[tuple[str, list[tuple[float, ...]]]]
+    path: Path, runs: list[tuple[VehicleParams, dict[str, Any], list[tuple[float, ...]]]]
 ) -> None:
-    """ICE operating points (fuelled samples) of each run on the BSFC map."""
-    bsfc_file = PROJECT_ROOT / "maps" / "ice_1p4tsi" / "bsfc.yaml"
-    fig, axes = plt.subplots(1, len(runs), figsize=(6.5 * len(runs), 5.2), squeeze=False)
-    mf = read_map_file(bsfc_file) if bsfc_file.exists() else None
-    w_fl = np.linspace(vp.ice.idle_speed_rad_s, vp.ice.max_speed_rad_s, 120)
-    t_fl = np.array([vp.ice.full_load(w) for w in w_fl])
-    for ax, (name, rows) in zip(axes[0], runs, strict=True):
-        if mf is not None:
-            axes_vals = list(mf.axes.values())
-            w = np.array(axes_vals[0]) * RPM_PER_RAD_S
-            tq = np.array(axes_vals[1])
-            z = np.array(mf.values, dtype=float).T
-            fl = np.interp(np.array(axes_vals[0]), w_fl, t_fl, left=t_fl[0], right=t_fl[-1])
-            z = np.where(tq[:, None] <= fl[None, :] * 1.001, z, np.nan)
-            cs = ax.contour(w, tq, z, levels=[235, 240, 250, 260, 280, 300, 350, 400, 500],
-                            colors="0.5", linewidths=0.7)
-            ax.clabel(cs, fontsize=7, fmt="%d")
+    """Paper Fig. 5: the ICE operating points (fuelled samples) of each run on its own ICE's
+    BSFC map, with the full load and the optimal (lowest-BSFC) operating line; each panel
+    names the run's time-weighted mean BSFC."""
+    fig, axes = plt.subplots(1, len(runs), figsize=(6.0 * len(runs), 5.2), squeeze=False)
+    for ax, (vp, summary, rows) in zip(axes[0], runs, strict=True):
+        ice = vp.ice
+        w_fl = np.linspace(ice.idle_speed_rad_s, ice.max_speed_rad_s, 120)
+        t_fl = np.array([ice.full_load(w) for w in w_fl])
+        t_grid = np.linspace(5.0, float(t_fl.max()), 80)
+        z = np.array([[bsfc_g_kwh(ice, w, t) if t <= ice.full_load(w) * 1.001 else np.nan
+                       for w in w_fl] for t in t_grid])
+        cs = ax.contour(w_fl * RPM_PER_RAD_S, t_grid, z,
+                        levels=[220, 230, 240, 250, 260, 280, 300, 350, 400, 500],
+                        colors="0.5", linewidths=0.7)
+        ax.clabel(cs, fontsize=7, fmt="%d")
         ax.plot(w_fl * RPM_PER_RAD_S, t_fl, "k", lw=1.5, label="full load")
+        line = optimal_line(ice)
+        ax.plot([w * RPM_PER_RAD_S for _, w, _ in line], [t for _, _, t in line], "b--", lw=1.4,
+                label="optimal operating line")
         on = _col(rows, "ice_on") > 0.5
         ax.scatter(_col(rows, "ice_speed_rad_s")[on] * RPM_PER_RAD_S,
                    _col(rows, "ice_torque_nm")[on], s=3, alpha=0.25, color="tab:red",
-                   label="operating points")
-        ax.set_title(f"{name}: ICE operating points (BSFC g/kWh)")
+                   label="operating points (100 Hz)")
+        mean = summary.get("ice_bsfc_time_mean_g_kwh")
+        shown = f"{mean:.0f} g/kWh" if mean is not None else "-"
+        ax.set_title(f"{vp.name} ({vp.topology.value})\nmean BSFC {shown}", fontsize=10)
         ax.set_xlabel("engine speed [rpm]")
         ax.set_ylabel("effective torque [N m]")
-        ax.set_xlim(500, 6600)
-        ax.set_ylim(-20, 270)
+        ax.set_xlim(500, ice.max_speed_rad_s * RPM_PER_RAD_S * 1.02)
+        ax.set_ylim(-20, float(t_fl.max()) * 1.08)
         ax.grid(alpha=0.3)
         ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()

@@ -195,9 +195,9 @@ def simulate(
 
         plot_mod.fig7_trace(out_dir / "fig7_trace.png", main.rows, summary)
         plot_mod.fig5_operating_points(
-            out_dir / "fig5_ice_operating_points.png", vp,
-            [(vp.name, main.rows)] + ([(twin_out.summary["vehicle"], twin_out.rows)]
-                                      if twin_out is not None else []),
+            out_dir / "fig5_ice_operating_points.png",
+            [(vp, summary, main.rows)] + ([(twin_vp, twin_out.summary, twin_out.rows)]
+                                          if twin_out is not None else []),
         )
     return summary
 
