@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -32,6 +33,7 @@ from realtime_worker.model.params import (
     GearboxKind,
     GearboxParams,
     IceParams,
+    PlanetaryParams,
     StrategyParams,
     Topology,
     VehicleParams,
@@ -98,6 +100,10 @@ class IceCfg(_Strict):
     fuel_density_kg_l: Annotated[float, Field(gt=0.5, lt=1.0)]
     co2_per_fuel_kg_kg: Annotated[float, Field(gt=2, lt=4)]
     accessory_power_w: NonNeg = 0.0
+    # another engine from the same maps (model/sizing.scale_ice, a Willans scaling): full
+    # load, friction, fuel rate, displacement and inertia x scale_power (the values above are
+    # the scaled engine's: displacement and inertia as given)
+    scale_power: Annotated[float, Field(gt=0.1, lt=10)] = 1.0
     alternator_efficiency: Annotated[float, Field(gt=0.3, le=1)] = 0.65
     # The vehicle's own ICE model and start condition (docs/thermal_model.md); a RunSpec may
     # override them, realtime_worker/setup/build.py builds the ICE
@@ -122,7 +128,29 @@ class IceCfg(_Strict):
 class EmCfg(_Strict):
     maps: str
     inertia_kg_m2: Annotated[float, Field(gt=0.001, lt=5)]
-    max_speed_rpm: Pos
+    max_speed_rpm: Pos  # of the machine as given (after scale_speed)
+    # another machine from the same map set (model/sizing.scale_em): torque x scale_torque,
+    # speed x scale_speed, so peak power x both; efficiency at the same relative point
+    scale_torque: Annotated[float, Field(gt=0.05, lt=20)] = 1.0
+    scale_speed: Annotated[float, Field(gt=0.2, lt=5)] = 1.0
+
+
+class PlanetaryCfg(_Strict):
+    """Input power split (model/planetary.py): ICE on the carrier, MG1 on the sun, ring to
+    the axle with MG2 through its reduction."""
+
+    z_sun: Annotated[int, Field(ge=10, le=200)]
+    z_ring: Annotated[int, Field(ge=20, le=400)]
+    mg2_ratio: Annotated[float, Field(gt=0.5, lt=10)]  # MG2 speed / ring speed
+    final_drive: Annotated[float, Field(gt=1, lt=10)]  # ring speed / wheel speed
+    carrier_inertia_kg_m2: Annotated[float, Field(ge=0, lt=1)] = 0.01
+    ring_inertia_kg_m2: Annotated[float, Field(ge=0, lt=1)] = 0.02
+
+    @model_validator(mode="after")
+    def _teeth(self) -> PlanetaryCfg:
+        if not self.z_sun < self.z_ring:
+            raise ValueError(f"z_sun ({self.z_sun}) must be below z_ring ({self.z_ring})")
+        return self
 
 
 class BatteryCfg(_Strict):
@@ -133,6 +161,8 @@ class BatteryCfg(_Strict):
     soc_min: Share
     soc_max: Share
     aux_power_w: NonNeg
+    # another pack from the same power-limit maps: charge and discharge limits x this
+    scale_power: Annotated[float, Field(gt=0.01, lt=20)] = 1.0
 
     @model_validator(mode="after")
     def _window(self) -> BatteryCfg:
@@ -251,17 +281,19 @@ class VehicleCfg(_Strict):
     name: str
     description: str = ""
     sources: list[str] = []
-    topology: Literal["parallel_p2", "conventional"]
+    topology: Literal["parallel_p2", "conventional", "power_split"]
     conventional_twin: str | None = None  # file in configs/vehicles/ to compare against
     soc_init: Share = 0.5
     body: BodyCfg
     driver: DriverCfg
     ice: IceCfg
-    em: EmCfg | None = None
+    em: EmCfg | None = None  # the P2's EM; the power split's traction machine MG2
+    mg1: EmCfg | None = None  # power split: the generator on the sun
+    planetary: PlanetaryCfg | None = None
     battery: BatteryCfg | None = None
     k0: ClutchCfg | None = None
-    driving_clutch: ClutchCfg
-    gearbox: GearboxCfg
+    driving_clutch: ClutchCfg | None = None
+    gearbox: GearboxCfg | None = None
     strategy: StrategyCfg | None = None
     hybridisation: HybridisationCfg | None = None
 
@@ -270,19 +302,21 @@ class VehicleCfg(_Strict):
         if self.topology == "parallel_p2" and self.ice.accessory_power_w > 0:
             raise ValueError("a parallel_p2 vehicle feeds its accessories from the battery: "
                              "set battery.aux_power_w, not ice.accessory_power_w")
-        hybrid_parts = {
-            "em": self.em, "battery": self.battery, "k0": self.k0, "strategy": self.strategy
-        }
-        if self.topology == "parallel_p2":
-            missing = [k for k, v in hybrid_parts.items() if v is None]
-            if missing:
-                raise ValueError(f"topology parallel_p2 needs sections: {', '.join(missing)}")
-        else:
-            extra = [k for k, v in {**hybrid_parts, "hybridisation": self.hybridisation}.items()
-                     if v is not None]
-            if extra:
-                raise ValueError("topology conventional must not have sections: "
-                                 f"{', '.join(extra)}")
+        parts = {"em": self.em, "mg1": self.mg1, "planetary": self.planetary,
+                 "battery": self.battery, "k0": self.k0, "strategy": self.strategy,
+                 "hybridisation": self.hybridisation, "gearbox": self.gearbox,
+                 "driving_clutch": self.driving_clutch}
+        needs = {"parallel_p2": ("em", "battery", "k0", "strategy", "gearbox", "driving_clutch"),
+                 "conventional": ("gearbox", "driving_clutch"),
+                 "power_split": ("em", "mg1", "planetary", "battery", "strategy")}[self.topology]
+        allowed = needs + (("hybridisation",) if self.topology == "parallel_p2" else ())
+        missing = [k for k in needs if parts[k] is None]
+        if missing:
+            raise ValueError(f"topology {self.topology} needs sections: {', '.join(missing)}")
+        extra = [k for k, v in parts.items() if v is not None and k not in allowed]
+        if extra:
+            raise ValueError(f"topology {self.topology} must not have sections: "
+                             f"{', '.join(extra)}")
         return self
 
 
@@ -416,16 +450,12 @@ def to_params(cfg: VehicleCfg, source: str = "<vehicle>") -> VehicleParams:
         accessory_power_w=ic.accessory_power_w,
         alternator_efficiency=ic.alternator_efficiency,
     )
-    em = bat = k0 = None
-    if cfg.em is not None:
-        mm = _maps(cfg.em.maps, source)
-        em = EmParams(
-            inertia_kg_m2=cfg.em.inertia_kg_m2,
-            torque_limit=_need(mm, "torque_limit", Table1D, source),
-            eff_motor=_need(mm, "efficiency_motor", Table2D, source),
-            eff_generator=_need(mm, "efficiency_generator", Table2D, source),
-            max_speed_rad_s=cfg.em.max_speed_rpm * RAD_S_PER_RPM,
-        )
+    if ic.scale_power != 1.0:
+        ice = replace(sizing.scale_ice(ice, ic.scale_power),
+                      displacement_m3=ic.displacement_m3, inertia_kg_m2=ic.inertia_kg_m2)
+    bat = k0 = None
+    em = None if cfg.em is None else _em(cfg.em, source)
+    mg1 = None if cfg.mg1 is None else _em(cfg.mg1, source)
     if cfg.battery is not None:
         c = cfg.battery
         bm = _maps(c.maps, source)
@@ -439,6 +469,9 @@ def to_params(cfg: VehicleCfg, source: str = "<vehicle>") -> VehicleParams:
             soc_max=c.soc_max,
             aux_power_w=c.aux_power_w,
         )
+        if c.scale_power != 1.0:
+            bat = replace(sizing.scale_battery(bat, c.scale_power),
+                          energy_nom_j=c.energy_nom_kwh * 3.6e6)
     if cfg.k0 is not None:
         k0 = ClutchParams(**cfg.k0.model_dump())
     strategy = None if cfg.strategy is None else strategy_params(cfg.strategy)
@@ -446,10 +479,48 @@ def to_params(cfg: VehicleCfg, source: str = "<vehicle>") -> VehicleParams:
     if h is not None and em is not None and bat is not None and strategy is not None:
         em, bat, ice, strategy = sizing.hybridise(em, bat, ice, strategy, h.doh,
                                                   sizing.KeepPower(h.keep), h.battery == "scale")
-    g = cfg.gearbox
+    return VehicleParams(
+        name=cfg.name,
+        topology=Topology(cfg.topology),
+        body=body,
+        driver=driver,
+        ice=ice,
+        em=em,
+        battery=bat,
+        k0=k0,
+        driving_clutch=(None if cfg.driving_clutch is None
+                        else ClutchParams(**cfg.driving_clutch.model_dump())),
+        gearbox=None if cfg.gearbox is None else _gearbox(cfg.gearbox, source),
+        strategy=strategy,
+        soc_init=cfg.soc_init,
+        mg1=mg1,
+        planetary=(None if cfg.planetary is None
+                   else PlanetaryParams(**cfg.planetary.model_dump())),
+    )
+
+
+def _em(c: EmCfg, source: str) -> EmParams:
+    """An EM from its map set, scaled by the section's torque and speed factors; its
+    maximum speed is the one the section gives (the scaled machine's)."""
+    mm = _maps(c.maps, source)
+    em = EmParams(
+        inertia_kg_m2=c.inertia_kg_m2,
+        torque_limit=_need(mm, "torque_limit", Table1D, source),
+        eff_motor=_need(mm, "efficiency_motor", Table2D, source),
+        eff_generator=_need(mm, "efficiency_generator", Table2D, source),
+        max_speed_rad_s=c.max_speed_rpm * RAD_S_PER_RPM,
+    )
+    if c.scale_torque != 1.0 or c.scale_speed != 1.0:
+        em = sizing.scale_em(em, c.scale_torque, c.scale_speed)
+        em = replace(em, inertia_kg_m2=c.inertia_kg_m2,
+                     max_speed_rad_s=c.max_speed_rpm * RAD_S_PER_RPM)
+    return em
+
+
+def _gearbox(g: GearboxCfg, source: str) -> GearboxParams:
     gm = _maps(g.loss_maps, source)
     n = len(g.ratios)
-    gearbox = GearboxParams(
+    return GearboxParams(
         kind=GearboxKind(g.kind),
         ratios=tuple(g.ratios),
         final_drive=g.final_drive,
@@ -464,20 +535,6 @@ def to_params(cfg: VehicleCfg, source: str = "<vehicle>") -> VehicleParams:
         sync_tau_s=g.sync_tau_s,
         neutral_time_s=g.neutral_time_s,
         min_gear_hold_s=g.min_gear_hold_s,
-    )
-    return VehicleParams(
-        name=cfg.name,
-        topology=Topology(cfg.topology),
-        body=body,
-        driver=driver,
-        ice=ice,
-        em=em,
-        battery=bat,
-        k0=k0,
-        driving_clutch=ClutchParams(**cfg.driving_clutch.model_dump()),
-        gearbox=gearbox,
-        strategy=strategy,
-        soc_init=cfg.soc_init,
     )
 
 

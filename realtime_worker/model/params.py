@@ -23,6 +23,7 @@ class GearboxKind(Enum):
 class Topology(Enum):
     PARALLEL_P2 = "parallel_p2"  # ICE - K0 - EM - driving clutch(es) - gearbox - axle
     CONVENTIONAL = "conventional"  # ICE - driving clutch(es) - gearbox - axle
+    POWER_SPLIT = "power_split"  # ICE on the carrier, MG1 on the sun, ring + MG2 to the axle
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,16 +159,30 @@ class StrategyParams:
 
 
 @dataclass(frozen=True, slots=True)
+class PlanetaryParams:
+    """Input power split with one planetary gear set (model/planetary.py)."""
+
+    z_sun: int  # teeth: the sun carries MG1
+    z_ring: int  # the ring carries MG2 (through its reduction) and drives the axle
+    mg2_ratio: float  # MG2 speed / ring speed
+    final_drive: float  # ring speed / wheel speed (counter gear and differential)
+    carrier_inertia_kg_m2: float  # carrier and pinions (the ICE's crank is the ICE's)
+    ring_inertia_kg_m2: float  # ring, counter gear (reflected to the ring)
+
+
+@dataclass(frozen=True, slots=True)
 class VehicleParams:
     name: str
     topology: Topology
     body: BodyParams
     driver: DriverParams
     ice: IceParams
-    em: EmParams | None
+    em: EmParams | None  # the P2's EM; the power split's traction machine MG2
     battery: BatteryParams | None
     k0: ClutchParams | None
-    driving_clutch: ClutchParams
-    gearbox: GearboxParams
+    driving_clutch: ClutchParams | None  # None: no gearbox (power split)
+    gearbox: GearboxParams | None
     strategy: StrategyParams | None
     soc_init: float
+    mg1: EmParams | None = None  # power split: the generator on the sun
+    planetary: PlanetaryParams | None = None

@@ -48,12 +48,15 @@ class Powertrain(Protocol):
 
     ice: Ice
     battery: Battery | None  # None: no traction battery (conventional)
-    gearbox: Gearbox
     gearbox_oil: GearboxOil | None
     drive: DrivetrainState  # speeds of the bodies (vehicle included) and the solver results
     last_out: EcuOutput | None  # the ECU's commands of the last step (None before step 1)
     fuel_kg: float  # fuel used since the start
     f_traction_n: float  # force at the wheels through the clutches, net of gearbox loss
+
+    @property
+    def gearbox(self) -> Gearbox | None:
+        """The stepped gearbox (None: none, e.g. a power split's planetary)."""
 
     @property
     def strategy(self) -> StrategyParams | None:
@@ -106,10 +109,14 @@ class ClutchedDriveline:
         self.k0 = k0
         self.j_in_kg_m2 = j_in_kg_m2  # EM rotor (P2) or input shaft and clutch drums
         cp = vp.driving_clutch
-        n_cl = 2 if vp.gearbox.kind is GearboxKind.DCT else 1
+        gp = vp.gearbox
+        if cp is None or gp is None:
+            raise ValueError(f"vehicle {vp.name!r}: a clutched driveline needs gearbox and "
+                             "driving_clutch")
+        n_cl = 2 if gp.kind is GearboxKind.DCT else 1
         self.clutches = tuple(Coupling(1.0, cp.capacity_max_nm, i == 0) for i in range(n_cl))
         self.drive = DrivetrainState(k0, self.clutches)
-        self.gearbox = Gearbox(vp.gearbox, cp, self.clutches)
+        self.gearbox = Gearbox(gp, cp, self.clutches)
         self.gearbox.set_radius(vp.body.wheel_radius_m)
         # None: the gearbox stays at its warm loss maps (map / bench / FMU ICE runs)
         self.gearbox_oil = GearboxOil(gearbox_oil) if gearbox_oil is not None else None
@@ -215,6 +222,9 @@ class ClutchedDriveline:
 
     def write_fixed(self, row: Sample) -> None:
         self.ice.write_fixed(row)
+        row.mg1_speed_rad_s = math.nan  # no MG1 (power split only)
+        row.mg1_torque_nm = math.nan
+        row.mg1_power_el_w = math.nan
         if self.gearbox_oil is None:
             row.gearbox_oil_temp_k = math.nan  # warm loss maps: no oil temperature
 

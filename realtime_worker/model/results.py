@@ -14,7 +14,9 @@ from typing import Any
 from realtime_worker.model import sizing
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.hev_ecu import HevMode
-from realtime_worker.model.ice_lines import G_KWH_PER_KG_J
+from realtime_worker.model.ice_lines import G_KWH_PER_KG_J, bsfc_g_kwh, optimal_line
+from realtime_worker.model.maps import Table1D
+from realtime_worker.model.params import IceParams
 from realtime_worker.model.simulation import CHANNEL_INDEX, Simulation
 
 TRACE_TOL_KMH = 2.0  # regulation-style tolerance band: +-2 km/h ...
@@ -64,9 +66,12 @@ def completion_pct(t_s: float, cycle_duration_s: float, finished: bool = False) 
 
 class RunSummary:
     __slots__ = ("cycle", "dt_s", "n", "err_max_kmh", "err_sq_sum", "violations", "mode_steps",
-                 "bsfc_sum", "bsfc_n", "bsfc_fuel_kg_s", "bsfc_power_w")
+                 "bsfc_sum", "bsfc_n", "bsfc_fuel_kg_s", "bsfc_power_w", "line_bsfc",
+                 "excess_sum")
 
-    def __init__(self, cycle: Cycle, dt_s: float) -> None:
+    def __init__(self, cycle: Cycle, dt_s: float, ice: IceParams | None = None) -> None:
+        """``ice``: the vehicle's ICE, for the operating points' distance from its optimal
+        line (None: not computed)."""
         self.cycle = cycle
         self.dt_s = dt_s
         self.n = 0
@@ -78,6 +83,14 @@ class RunSummary:
         self.bsfc_n = 0
         self.bsfc_fuel_kg_s = 0.0  # ... and of their fuel rate and brake power
         self.bsfc_power_w = 0.0
+        # BSFC on the optimal line by power [kg/J], and the summed excess share over it
+        self.line_bsfc: Table1D | None = None
+        if ice is not None:
+            line = optimal_line(ice, 80)
+            self.line_bsfc = Table1D("line_bsfc", [p for p, _, _ in line],
+                                     [bsfc_g_kwh(ice, w, t) / G_KWH_PER_KG_J
+                                      for _, w, t in line])
+        self.excess_sum = 0.0
 
     def add(self, s: tuple[float, ...]) -> None:
         self.n += 1
@@ -102,6 +115,8 @@ class RunSummary:
                 self.bsfc_n += 1
                 self.bsfc_fuel_kg_s += fuel
                 self.bsfc_power_w += power
+                if self.line_bsfc is not None:
+                    self.excess_sum += fuel / power / self.line_bsfc(power) - 1.0
 
     def finish(self, sim: Simulation, wall_time_s: float) -> dict[str, Any]:
         e = sim.energy
@@ -161,7 +176,11 @@ class RunSummary:
                                          if self.bsfc_n else None),
             "ice_bsfc_work_mean_g_kwh": (self.bsfc_fuel_kg_s / self.bsfc_power_w
                                          * G_KWH_PER_KG_J if self.bsfc_n else None),
-            "gear_shifts": sim.gearbox.shifts,
+            # how far above the optimal line's BSFC at the same power (time-weighted share)
+            "ice_bsfc_excess_over_line_share": (self.excess_sum / self.bsfc_n
+                                                if self.bsfc_n and self.line_bsfc is not None
+                                                else None),
+            "gear_shifts": sim.gearbox.shifts if sim.gearbox is not None else 0,
             "speed_error_max_kmh": self.err_max_kmh,
             "speed_error_rms_kmh": math.sqrt(self.err_sq_sum / n),
             "trace_violation_share": self.violations / n,

@@ -45,6 +45,7 @@ from realtime_worker.model.ice import Ice, IceKind, MapIce
 from realtime_worker.model.ice_thermal_link import ThermalCoupling, ThermalIce
 from realtime_worker.model.p2 import ParallelP2
 from realtime_worker.model.params import DriverParams, StrategyParams, Topology, VehicleParams
+from realtime_worker.model.power_split import PowerSplit
 from realtime_worker.model.powertrain import Powertrain
 
 __all__ = ["CHANNELS", "CHANNEL_INDEX", "Channel", "POWERTRAINS", "Simulation", "state_names"]
@@ -54,6 +55,7 @@ POWERTRAINS: dict[Topology, Callable[[VehicleParams, Ice, GearboxOilSetup | None
                                      Powertrain]] = {
     Topology.PARALLEL_P2: ParallelP2,
     Topology.CONVENTIONAL: Conventional,
+    Topology.POWER_SPLIT: PowerSplit,
 }
 
 
@@ -130,7 +132,7 @@ class Simulation:
         return self.powertrain.battery
 
     @property
-    def gearbox(self) -> Gearbox:
+    def gearbox(self) -> Gearbox | None:
         return self.powertrain.gearbox
 
     @property

@@ -67,11 +67,19 @@ def _scale_torque_axis(t: Table2D, s: float, value_scale: float = 1.0) -> Table2
                    [[v * value_scale for v in row] for row in t.z], t.extrapolation)
 
 
-def scale_em(em: EmParams, s: float) -> EmParams:
+def scale_em(em: EmParams, s: float, speed: float = 1.0) -> EmParams:
+    """Torque x ``s`` (inertia with it) and, for a machine of another speed range, speed x
+    ``speed`` (peak power x s x speed): efficiency kept at the same relative speed and torque."""
+    def axes(t: Table2D) -> Table2D:
+        return Table2D(t.name, [w * speed for w in t.x], [y * s for y in t.y], t.z,
+                       t.extrapolation)
+
+    tl = em.torque_limit
     return replace(em, inertia_kg_m2=em.inertia_kg_m2 * s,
-                   torque_limit=_scale_values(em.torque_limit, s),
-                   eff_motor=_scale_torque_axis(em.eff_motor, s),
-                   eff_generator=_scale_torque_axis(em.eff_generator, s))
+                   torque_limit=Table1D(tl.name, [w * speed for w in tl.x],
+                                        [v * s for v in tl.y], tl.extrapolation),
+                   eff_motor=axes(em.eff_motor), eff_generator=axes(em.eff_generator),
+                   max_speed_rad_s=em.max_speed_rad_s * speed)
 
 
 def scale_battery(bat: BatteryParams, s: float) -> BatteryParams:

@@ -76,7 +76,7 @@ def run_cycle(
 
 def _run(sim: Simulation, cycle: Cycle, dt_s: float, output_rate_hz: float, progress: bool,
          label: str) -> RunOutput:
-    acc = RunSummary(cycle, dt_s)
+    acc = RunSummary(cycle, dt_s, sim.vp.ice)
     every = max(1, round(1.0 / (output_rate_hz * dt_s)))
     rows: list[tuple[float, ...]] = [sim.sample]
     n_total = math.ceil(cycle.duration_s / dt_s - 1e-9)

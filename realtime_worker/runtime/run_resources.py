@@ -176,7 +176,7 @@ def _finish_build(cfg: BenchConfig, args: c.StartArgs, run_dir: Path, run_id: st
     info = RunInfo(run_id=run_id, run_dir=run_dir, args=args, meta=meta, mode=mode,
                    factor=factor, bench_source=bench_source,
                    max_dyno_rad_s=cfg.link.max_dyno_speed_rad_s)
-    return RunCtx(info=info, sim=sim, acc=RunSummary(cycle, dt), limits=limits,
+    return RunCtx(info=info, sim=sim, acc=RunSummary(cycle, dt, sim.vp.ice), limits=limits,
                   params=RunParams(new_store, defs), res=RunResources(recorder, fmu_link),
                   progress=RunProgress(cycle.duration_s))
 
