@@ -1,5 +1,5 @@
 # Input power split full hybrid modelled on the Toyota Prius, 3rd generation (ZVW30, 2009):
-# 1.8 l Atkinson 2ZR-FXE 73 kW / 142 Nm, MG2 60 kW / 207 Nm, MG1 ~42 kW, 1.3 kWh NiMH,
+# 1.8 l Atkinson 2ZR-FXE 73 kW / 142 Nm, MG2 60 kW / 207 Nm, MG1 42 kW, 1.3 kWh NiMH,
 # planetary sun 30 / ring 78, MG2 reduction 2.636, final drive 3.267. Published NEDC:
 # 3.9 l/100 km, 89 g CO2/km. Figures, sources and estimates: docs/vehicle_data.md (Prius).
 name: prius3_power_split
@@ -54,12 +54,12 @@ em:  # MG2, the traction machine: the 75 kW map set scaled to 207 Nm / 60 kW
   scale_speed: 1.276
   inertia_kg_m2: 0.03
   max_speed_rpm: 13500
-mg1:  # the generator: the 75 kW map set scaled to ~42 kW, 10,000 rpm (ESTIMATE)
+mg1:  # the generator: the 75 kW map set scaled to 42 kW at up to 13,500 rpm
   maps: maps/em_75kw
-  scale_torque: 0.392
-  scale_speed: 1.4286
+  scale_torque: 0.2904
+  scale_speed: 1.9286
   inertia_kg_m2: 0.02
-  max_speed_rpm: 10000
+  max_speed_rpm: 13500
 planetary:
   z_sun: 30
   z_ring: 78

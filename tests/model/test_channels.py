@@ -10,6 +10,7 @@ import pytest
 
 from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.io.cycle_files import load_cycle_csv
+from realtime_worker.io.vehicle_files import VEHICLES_DIR, load_vehicle
 from realtime_worker.model.channels import CHANNEL_INDEX, CHANNELS, Sample
 from realtime_worker.model.clutch import ClutchState
 from realtime_worker.model.gearbox import ShiftPhase
@@ -29,7 +30,7 @@ RECORDED = (
     "fuel_mass_kg", "em_speed_rad_s", "em_torque_nm", "em_power_el_w", "battery_power_w", "soc",
     "k0_torque_nm", "clutch_torque_nm", "gearbox_loss_w", "clutch_loss_w", "coolant_temp_k",
     "oil_temp_k", "friction_torque_nm", "catalyst_temp_k", "catalyst_heating",
-    "gearbox_oil_temp_k",
+    "gearbox_oil_temp_k", "mg1_speed_rad_s", "mg1_torque_nm", "mg1_power_el_w",
 )
 CYCLE = "time_s,speed_kmh\n0,0\n8,50\n14,50\n20,0\n24,0\n"
 _UNSET: Any = object()  # no channel value can be this object
@@ -66,6 +67,7 @@ def test_sample_values_follow_the_declaration_by_name() -> None:
 
 def _sims(hev: VehicleParams, conv: VehicleParams) -> list[tuple[str, Simulation]]:
     cyc = load_cycle_csv(CYCLE, name="t")
+    ps = load_vehicle(VEHICLES_DIR / "prius3_power_split.yaml")
     thermal, _ = build_simulation(hev, cyc, 0.001,
                                   ice_choice(None, RunSpec(cycle="nedc", ice_model="thermal")))
     return [
@@ -73,6 +75,8 @@ def _sims(hev: VehicleParams, conv: VehicleParams) -> list[tuple[str, Simulation
         ("conventional map", Simulation(conv, cyc, 0.001)),
         ("p2 bench", Simulation(hev, cyc, 0.001, MeasuredIce(hev.ice))),
         ("p2 thermal", thermal),
+        ("power split map", Simulation(ps, cyc, 0.001)),
+        ("power split bench", Simulation(ps, cyc, 0.001, MeasuredIce(ps.ice))),
     ]
 
 
@@ -113,10 +117,15 @@ def test_every_declared_channel_is_produced_by_every_step(hev: VehicleParams,
     # the warm gearbox's oil temperature and the conventional car's missing electrics
     no_temps = {"coolant_temp_k", "oil_temp_k", "friction_torque_nm", "catalyst_temp_k",
                 "catalyst_heating", "gearbox_oil_temp_k"}
+    no_mg1 = {"mg1_speed_rad_s", "mg1_torque_nm", "mg1_power_el_w"}
+    no_gearbox = {"gear", "shift_phase", "k0_state", "k2_state", "k0_torque_nm",
+                  "clutch_torque_nm", "gearbox_loss_w", "clutch_loss_w", "gearbox_oil_temp_k"}
     assert fixed_by_label == {
-        "p2 map": no_temps, "p2 bench": no_temps,
-        "conventional map": no_temps | {"k0_state", "em_power_el_w", "battery_power_w", "soc"},
-        "p2 thermal": set()}
+        "p2 map": no_temps | no_mg1, "p2 bench": no_temps | no_mg1,
+        "conventional map": no_temps | no_mg1 | {"k0_state", "em_power_el_w",
+                                                 "battery_power_w", "soc"},
+        "p2 thermal": no_mg1,
+        "power split map": no_temps | no_gearbox, "power split bench": no_temps | no_gearbox}
 
 
 @pytest.mark.parametrize("name", ["soc", "em_power_el_w", "battery_power_w"])

@@ -75,8 +75,10 @@ class Collector:
 
 
 class WorkerProc:
-    def __init__(self, cfg_path: Path, data_dir: Path, log_path: Path) -> None:
+    def __init__(self, cfg_path: Path, data_dir: Path, log_path: Path,
+                 max_s: float = 150.0) -> None:
         self.cfg_path, self.data_dir, self.log_path = cfg_path, data_dir, log_path
+        self.max_s = max_s  # the worker stops by itself after this, whatever the test does
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self) -> None:
@@ -84,7 +86,7 @@ class WorkerProc:
         self._log = open(self.log_path, "ab")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "realtime_worker", "serve", "--config", str(self.cfg_path),
-             "--max-s", "150", "--log-level", "WARNING"],
+             "--max-s", str(self.max_s), "--log-level", "WARNING"],
             cwd=ROOT, env=env, stdout=self._log, stderr=subprocess.STDOUT)
 
     def signal(self, sig: int) -> None:
@@ -113,7 +115,7 @@ class WorkerProc:
 class Rig:
     """One worker process + one backend ZenohLink on fresh loopback ports."""
 
-    def __init__(self, tmp: Path, **cfg_changes: Any) -> None:
+    def __init__(self, tmp: Path, max_s: float = 150.0, **cfg_changes: Any) -> None:
         self.tmp = tmp
         self.backend_port, self.worker_port = free_port(), free_port()
         self.data_dir = tmp / "data"
@@ -139,7 +141,7 @@ class Rig:
             **zenoh_auth.identity_settings(self.creds / "backend")))
         self.link.start()
         self.col = Collector(self.link)
-        self.worker = WorkerProc(self.cfg_path, self.data_dir, tmp / "worker.log")
+        self.worker = WorkerProc(self.cfg_path, self.data_dir, tmp / "worker.log", max_s)
 
     def start_worker(self) -> None:
         self.worker.start()
