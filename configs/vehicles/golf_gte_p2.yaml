@@ -7,7 +7,7 @@ sources:
   - docs/vehicle_data.md
 topology: parallel_p2
 conventional_twin: golf_tsi_conventional.yaml
-soc_init: 0.51  # middle of the load-increase band 0.50-0.52
+soc_init: 0.51  # the strategy's SOC target (strategy.soc_target)
 body:
   mass_kg: 1615            # kerb mass 1540 kg + 75 kg driver (test mass)
   rot_mass_coeff: 1.03     # wheels, brakes, axle; ICE and EM inertias are explicit
@@ -90,12 +90,18 @@ strategy:
   e_drive_hysteresis_w: 3000
   start_reserve_nm: 60
   soc_edrive_min: 0.45
-  soc_load_increase_on: 0.50
-  soc_load_increase_off: 0.52
+  # charge-sustaining SOC control (docs/architecture.md, "SOC control"); SOC thresholds of
+  # charging compare with the effective SOC = SOC + share x 1/2 lambda m v^2 / E_nom
+  soc_target: 0.51               # load increase charges towards this effective SOC
+  soc_target_kinetic_share: 0.6  # of the kinetic energy recuperated braking to rest (est.)
+  soc_control_gain_w: 10000      # load-increase power per 1 % SOC below target
+  soc_load_increase_on: 0.50     # the paper's 50 % threshold: ICE kept on to charge ...
+  soc_load_increase_off: 0.505   # ... until above this (hysteresis, below the target)
   soc_ice_start_for_charge: 0.49
   load_increase_torque_nm: 20
   load_increase_load_share: 0.7
   load_increase_power_max_w: 15000
+  load_reduction_power_max_w: 10000  # SOC above target: EM takes over ICE load up to this
   soc_boost_min: 0.45
   soc_standstill_charge: 0.30
   standstill_charge_speed_rpm: 1200

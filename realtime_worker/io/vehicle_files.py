@@ -205,12 +205,16 @@ class StrategyCfg(_Strict):
     e_drive_hysteresis_w: NonNeg
     start_reserve_nm: NonNeg
     soc_edrive_min: Share
+    soc_target: Share
+    soc_target_kinetic_share: Share
+    soc_control_gain_w: NonNeg
     soc_load_increase_on: Share
     soc_load_increase_off: Share
     soc_ice_start_for_charge: Share
     load_increase_torque_nm: NonNeg
     load_increase_load_share: Share
     load_increase_power_max_w: NonNeg
+    load_reduction_power_max_w: NonNeg
     soc_boost_min: Share
     soc_standstill_charge: Share
     standstill_charge_speed_rpm: Pos
@@ -352,12 +356,16 @@ def strategy_params(c: StrategyCfg) -> StrategyParams:
         e_drive_hysteresis_w=c.e_drive_hysteresis_w,
         start_reserve_nm=c.start_reserve_nm,
         soc_edrive_min=c.soc_edrive_min,
+        soc_target=c.soc_target,
+        soc_target_kinetic_share=c.soc_target_kinetic_share,
+        soc_control_gain_w=c.soc_control_gain_w,
         soc_load_increase_on=c.soc_load_increase_on,
         soc_load_increase_off=c.soc_load_increase_off,
         soc_ice_start_for_charge=c.soc_ice_start_for_charge,
         load_increase_torque_nm=c.load_increase_torque_nm,
         load_increase_load_share=c.load_increase_load_share,
         load_increase_power_max_w=c.load_increase_power_max_w,
+        load_reduction_power_max_w=c.load_reduction_power_max_w,
         soc_boost_min=c.soc_boost_min,
         soc_standstill_charge=c.soc_standstill_charge,
         standstill_charge_speed_rad_s=c.standstill_charge_speed_rpm * RAD_S_PER_RPM,

@@ -10,6 +10,18 @@ up to its limits, friction brakes for the rest), ICE only, and battery charging 
 parameters: smoothing the transient ICE load (ICE torque rate limit, the EM covers the rest)
 and limiting the maximum ICE torque. ``STANDBY`` is the vehicle at rest with nothing to do.
 
+Charge-sustaining SOC control (not in the paper, which gives only the 50 % load-increase
+threshold with a hysteresis): the SOC the strategy compares with its charging thresholds is an
+*effective* SOC, the SOC plus the share of the vehicle's kinetic energy that recuperation will
+bring back when it brakes, so the SOC reference falls with speed (the speed-dependent SOC
+reference of Ambuehl and Guzzella, "Predictive reference signal generator for hybrid electric
+vehicles", IEEE Trans. Veh. Technol. 58(9), 2009, without its route preview; the SOC feedback
+of Sciarretta and Guzzella, "Control of hybrid electric vehicles", IEEE Control Systems
+27(2), 2007). The load increase charges with a power proportional to the effective SOC's
+deficit below ``soc_target`` (a P controller, up to ``load_increase_power_max_w``) whenever
+the ICE runs coupled; the paper's hysteresis (``soc_load_increase_on/off``) decides when the
+ICE is kept on or started only to charge.
+
 The ECU reports the mode and *why* the ICE is on (FASTSim's ``FCOnCause`` idea) as enums.
 """
 
@@ -36,6 +48,7 @@ E_DRIVE_SPEED_HYSTERESIS_MPS = 1.0
 # the ICE is started to charge or warm up only when the driveline turns it above idle by this
 IDLE_SPEED_MARGIN = 1.1
 LOAD_INCREASE_MIN_SPEED_RAD_S = 1.0  # floor of the speed in the load-increase power limit
+SOC_CONTROL_GAIN_UNIT = 0.01  # StrategyParams.soc_control_gain_w is per 1 % SOC deficit
 BOOST_MIN_GAP_NM = 1.0  # torque gaps below this are rounding, not a boost demand
 ICE_SYNC_TAU_S = 0.15  # the just-fired ICE is brought to EM speed in about this time
 GEARBOX_SYNC_TAU_S = 0.08  # EM speed synchronisation for a gear change
@@ -98,13 +111,18 @@ class EcuOutput:
 
 
 class HevEcu:
-    __slots__ = ("s", "em", "k0_max_nm", "j_ice", "j_em", "out", "li_active",
-                 "charge_active", "ice_on_time_s", "t_ice_prev_nm")
+    __slots__ = ("s", "em", "k0_max_nm", "j_ice", "j_em", "m_kin_kg", "out", "li_active",
+                 "charge_active", "ice_on_time_s", "t_ice_prev_nm", "soc_eff")
 
     def __init__(
-        self, s: StrategyParams, em: EmParams, k0_max_nm: float, j_ice: float, j_em: float
+        self, s: StrategyParams, em: EmParams, k0_max_nm: float, j_ice: float, j_em: float,
+        m_kin_kg: float,
     ) -> None:
+        """``m_kin_kg``: the vehicle's mass with its rotating parts (lambda m of Eq. 6), for
+        the kinetic energy of the effective SOC."""
         self.s = s
+        self.m_kin_kg = m_kin_kg
+        self.soc_eff = math.nan  # effective SOC of the last step (see soc_effective)
         self.em = em
         self.k0_max_nm = k0_max_nm
         self.j_ice = j_ice
@@ -114,6 +132,23 @@ class HevEcu:
         self.charge_active = False
         self.ice_on_time_s = 0.0
         self.t_ice_prev_nm = 0.0
+
+    def soc_effective(self, soc: float, v_mps: float, energy_nom_j: float) -> float:
+        """SOC plus the share of the kinetic energy that braking to rest will recuperate."""
+        e_kin = 0.5 * self.m_kin_kg * v_mps * v_mps
+        return soc + self.s.soc_target_kinetic_share * e_kin / energy_nom_j
+
+    def _soc_control_power_w(self) -> float:
+        """Battery power the SOC control asks of a running, coupled ICE: > 0 charging (load
+        increase, up to load_increase_power_max_w), < 0 discharging (load reduction, the EM
+        takes over part of the ICE's load, up to load_reduction_power_max_w)."""
+        s = self.s
+        p = s.soc_control_gain_w * (s.soc_target - self.soc_eff) / SOC_CONTROL_GAIN_UNIT
+        if p > s.load_increase_power_max_w:
+            return s.load_increase_power_max_w
+        if p < -s.load_reduction_power_max_w:
+            return -s.load_reduction_power_max_w
+        return p
 
     def em_torque_bounds(self, bat: Battery, w_em: float) -> tuple[float, float]:
         """(max motoring, max generating) EM torque within EM and battery limits."""
@@ -160,15 +195,18 @@ class HevEcu:
         s = self.s
         o = self.out
         soc = bat.soc
+        soc_eff = self.soc_effective(soc, v_mps, bat.p.energy_nom_j)
+        self.soc_eff = soc_eff
         ice_running = ice.state is IceState.RUNNING
         if ice_running:
             self.ice_on_time_s += dt_s
         else:
             self.ice_on_time_s = 0.0
-        # SOC hysteresis for load increase (paper: enabled below the limit, kept until above)
-        if soc < s.soc_load_increase_on:
+        # SOC hysteresis of charging (paper: enabled below the limit, kept until above), on the
+        # effective SOC: below it the ICE is kept on (or started) to charge
+        if soc_eff < s.soc_load_increase_on:
             self.li_active = True
-        elif soc > s.soc_load_increase_off:
+        elif soc_eff > s.soc_load_increase_off:
             self.li_active = False
         t_in_dem = (f_drive_dem_n - f_brake_dem_n) / k_active
         moving = v_mps > MOVING_SPEED_MPS
@@ -197,7 +235,7 @@ class HevEcu:
         else:
             self.charge_active = False
             o.reasons = self._ice_on_reasons(f_drive_dem_n * v_mps, v_mps, t_in_dem, ice,
-                                             w_em, soc, ice_running, t_mot_max)
+                                             w_em, soc, soc_eff, ice_running, t_mot_max)
             if not o.reasons:
                 self._electric(o, t_in_dem, t_mot_max)
             elif not (ice_running and k0_locked):
@@ -269,7 +307,7 @@ class HevEcu:
         o.min_input_rad_s = 0.0
 
     def _ice_on_reasons(self, p_dem_w: float, v_mps: float, t_in_dem: float, ice: Ice,
-                        w_em: float, soc: float, ice_running: bool,
+                        w_em: float, soc: float, soc_eff: float, ice_running: bool,
                         t_mot_max: float) -> IceOnReason:
         """Driving: why the ICE is needed (none: electric driving)."""
         s = self.s
@@ -286,8 +324,9 @@ class HevEcu:
         # stopped one is started just to charge only below soc_ice_start_for_charge, so
         # steady electric driving is not interrupted right at the threshold (paper Fig. 7:
         # SOC falls below 50 % at 50 km/h, the ICE restarts with the next acceleration).
+        # Both on the effective SOC; the e-drive minimum protects the battery: the true SOC.
         charge_wanted = soc < s.soc_edrive_min or (
-            self.li_active and (ice_running or soc < s.soc_ice_start_for_charge)
+            self.li_active and (ice_running or soc_eff < s.soc_ice_start_for_charge)
         )
         turns_ice_above_idle = w_em > IDLE_SPEED_MARGIN * ice.p.idle_speed_rad_s
         if charge_wanted and turns_ice_above_idle:
@@ -340,12 +379,25 @@ class HevEcu:
         t_ice = t_in_dem
         t_em = 0.0
         mode = HevMode.ICE_ONLY
-        if self.li_active:
-            t_li = self._load_increase_nm(t_in_dem, t_ice_max, w_em, t_gen_max)
+        p_soc = self._soc_control_power_w()
+        w = w_em if w_em > LOAD_INCREASE_MIN_SPEED_RAD_S else LOAD_INCREASE_MIN_SPEED_RAD_S
+        if p_soc > 0.0:
+            t_li = self._load_increase_nm(t_in_dem, t_ice_max, w_em, t_gen_max, p_soc)
             if t_li > 0.0:
                 t_ice = t_in_dem + t_li
                 t_em = -t_li
                 mode = HevMode.LOAD_INCREASE
+        elif p_soc < 0.0 and t_in_dem > 0.0 and soc > s.soc_boost_min:
+            # load reduction (SOC above target): the EM takes part of the demand as in boost,
+            # the ICE keeps the rest (never motored)
+            t_lr = -p_soc / w
+            if t_lr > t_in_dem:
+                t_lr = t_in_dem
+            if t_lr > t_mot_max:
+                t_lr = t_mot_max
+            t_ice = t_in_dem - t_lr
+            t_em = t_lr
+            mode = HevMode.BOOST
         if t_ice > t_ice_max:
             t_ice = t_ice_max
         # smoothing transient ICE load: rate-limit the ICE, the EM fills the gap
@@ -368,10 +420,11 @@ class HevEcu:
         o.t_em_nm = max(-t_gen_max, min(t_mot_max, t_em))
 
     def _load_increase_nm(self, t_in_dem: float, t_ice_max: float, w_em: float,
-                          t_gen_max: float) -> float:
+                          t_gen_max: float, p_chg_w: float) -> float:
         """Extra ICE torque that moves the ICE up to its efficient load line (share of full
         load), at least by the minimum extra torque; the EM absorbs it as generator (paper
-        Fig. 5), within the ICE's headroom, the EM and the charging power limit."""
+        Fig. 5), within the ICE's headroom, the EM and the SOC control's charging power
+        ``p_chg_w`` (itself at most load_increase_power_max_w)."""
         s = self.s
         t_target = s.load_increase_load_share * t_ice_max
         t_li = t_target - t_in_dem
@@ -383,8 +436,8 @@ class HevEcu:
         if t_li > t_gen_max:
             t_li = t_gen_max
         w = w_em if w_em > LOAD_INCREASE_MIN_SPEED_RAD_S else LOAD_INCREASE_MIN_SPEED_RAD_S
-        if t_li * w > s.load_increase_power_max_w:
-            t_li = s.load_increase_power_max_w / w
+        if t_li * w > p_chg_w:
+            t_li = p_chg_w / w
         return t_li
 
     def _ice_sync_torque(self, ice: Ice, w_ice: float, w_em: float) -> float:

@@ -134,12 +134,21 @@ class StrategyParams:
     e_drive_hysteresis_w: float  # ICE stays on until demand falls this far below the limit
     start_reserve_nm: float  # EM torque kept back for the next ICE start
     soc_edrive_min: float  # no electric driving below this SOC
-    soc_load_increase_on: float  # load increase enabled below this SOC ...
-    soc_load_increase_off: float  # ... and disabled above this (hysteresis)
+    # charge-sustaining SOC control (HevEcu.soc_effective, HevEcu._soc_charge_power_w): the
+    # SOC compared with the thresholds below is the effective SOC, the SOC plus the share
+    # soc_target_kinetic_share of the kinetic energy that the next braking brings back
+    soc_target: float  # effective SOC the load increase charges towards
+    soc_target_kinetic_share: float  # share of 1/2 lambda m v^2 counted as coming back
+    soc_control_gain_w: float  # load-increase power per 1 % (0.01) effective SOC below target
+    soc_load_increase_on: float  # the ICE is kept on to charge below this effective SOC ...
+    soc_load_increase_off: float  # ... until above this (hysteresis)
     soc_ice_start_for_charge: float  # a stopped ICE is started only to charge below this
     load_increase_torque_nm: float  # minimum extra ICE torque for charging
     load_increase_load_share: float  # ... or up to this share of full load (efficient line)
-    load_increase_power_max_w: float  # charging power limit of load increase
+    load_increase_power_max_w: float  # charging power limit of load increase (upper bound
+    # of the SOC control's power)
+    load_reduction_power_max_w: float  # discharging power limit of the SOC control's load
+    # reduction (SOC above target: the EM takes over part of the ICE's load, mode BOOST)
     soc_boost_min: float  # boost only above this SOC
     soc_standstill_charge: float  # charge at standstill below this SOC
     standstill_charge_speed_rad_s: float
