@@ -95,6 +95,7 @@ strategy:
   soc_target: 0.51               # load increase charges towards this effective SOC
   soc_target_kinetic_share: 0.6  # of the kinetic energy recuperated braking to rest (est.)
   soc_control_gain_w: 10000      # load-increase power per 1 % SOC below target
+  soc_control_deadband: 0.002    # no SOC control within +-0.2 % of the target: ICE only
   soc_load_increase_on: 0.50     # the paper's 50 % threshold: ICE kept on to charge ...
   soc_load_increase_off: 0.505   # ... until above this (hysteresis, below the target)
   soc_ice_start_for_charge: 0.49

@@ -208,6 +208,7 @@ class StrategyCfg(_Strict):
     soc_target: Share
     soc_target_kinetic_share: Share
     soc_control_gain_w: NonNeg
+    soc_control_deadband: Share
     soc_load_increase_on: Share
     soc_load_increase_off: Share
     soc_ice_start_for_charge: Share
@@ -359,6 +360,7 @@ def strategy_params(c: StrategyCfg) -> StrategyParams:
         soc_target=c.soc_target,
         soc_target_kinetic_share=c.soc_target_kinetic_share,
         soc_control_gain_w=c.soc_control_gain_w,
+        soc_control_deadband=c.soc_control_deadband,
         soc_load_increase_on=c.soc_load_increase_on,
         soc_load_increase_off=c.soc_load_increase_off,
         soc_ice_start_for_charge=c.soc_ice_start_for_charge,

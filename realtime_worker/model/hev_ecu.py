@@ -18,9 +18,11 @@ reference of Ambuehl and Guzzella, "Predictive reference signal generator for hy
 vehicles", IEEE Trans. Veh. Technol. 58(9), 2009, without its route preview; the SOC feedback
 of Sciarretta and Guzzella, "Control of hybrid electric vehicles", IEEE Control Systems
 27(2), 2007). The load increase charges with a power proportional to the effective SOC's
-deficit below ``soc_target`` (a P controller, up to ``load_increase_power_max_w``) whenever
-the ICE runs coupled; the paper's hysteresis (``soc_load_increase_on/off``) decides when the
-ICE is kept on or started only to charge.
+deficit below ``soc_target`` (a P controller with a dead band, up to
+``load_increase_power_max_w``) whenever the ICE runs coupled; above the target the EM takes
+over part of the ICE's load (load reduction, mode BOOST, up to ``load_reduction_power_max_w``).
+The paper's hysteresis (``soc_load_increase_on/off``) decides when the ICE is kept on or
+started only to charge.
 
 The ECU reports the mode and *why* the ICE is on (FASTSim's ``FCOnCause`` idea) as enums.
 """
@@ -143,7 +145,16 @@ class HevEcu:
         increase, up to load_increase_power_max_w), < 0 discharging (load reduction, the EM
         takes over part of the ICE's load, up to load_reduction_power_max_w)."""
         s = self.s
-        p = s.soc_control_gain_w * (s.soc_target - self.soc_eff) / SOC_CONTROL_GAIN_UNIT
+        err = s.soc_target - self.soc_eff
+        # within the dead band around the target: no SOC control (the paper's ICE single
+        # operation, "no ICE load increasing is necessary"); outside it from 0 W up
+        if err > s.soc_control_deadband:
+            err -= s.soc_control_deadband
+        elif err < -s.soc_control_deadband:
+            err += s.soc_control_deadband
+        else:
+            return 0.0
+        p = s.soc_control_gain_w * err / SOC_CONTROL_GAIN_UNIT
         if p > s.load_increase_power_max_w:
             return s.load_increase_power_max_w
         if p < -s.load_reduction_power_max_w:

@@ -140,6 +140,7 @@ class StrategyParams:
     soc_target: float  # effective SOC the load increase charges towards
     soc_target_kinetic_share: float  # share of 1/2 lambda m v^2 counted as coming back
     soc_control_gain_w: float  # load-increase power per 1 % (0.01) effective SOC below target
+    soc_control_deadband: float  # no SOC control within this of the target (ICE only)
     soc_load_increase_on: float  # the ICE is kept on to charge below this effective SOC ...
     soc_load_increase_off: float  # ... until above this (hysteresis)
     soc_ice_start_for_charge: float  # a stopped ICE is started only to charge below this

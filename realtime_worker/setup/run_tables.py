@@ -70,6 +70,9 @@ _STRATEGY = (
     ("soc_control_gain_w", "W", 0.0, 60e3,
      "SOC control: load-increase charging power per 1 % effective SOC below soc_target "
      "(up to load_increase_power_max_w)"),
+    ("soc_control_deadband", "1", 0.0, 0.05,
+     "SOC control: no load increase or reduction while the effective SOC is within this of "
+     "soc_target (ICE only)"),
     ("soc_load_increase_on", "1", 0.05, 0.95,
      "a running ICE is kept on to charge below this effective SOC"),
     ("soc_load_increase_off", "1", 0.05, 0.95,

@@ -126,9 +126,11 @@ def test_eudc_shows_the_sequence_of_fig7(runs, hev: VehicleParams) -> None:
     assert reasons[i_start] & (IceOnReason.POWER | IceOnReason.SPEED | IceOnReason.TORQUE)
     before = t_em[max(0, i_start - 20):i_start]
     assert t_em[starting].max() > before.max()
-    # 3. up to sixth gear at 70 km/h, driven by the ICE
+    # 3. up to sixth gear at 70 km/h, driven by the ICE; "the first constant speed phase of
+    #    70 kph, where no ICE load increase is used" (the SOC is above the limit there)
     cruise70 = (t > 850) & (t < 885)
     assert (gear[cruise70] == 6).all() and ice_on[cruise70].all()
+    assert not (mode[cruise70] == HevMode.LOAD_INCREASE.value).any()
     # 4. electric driving at 50 km/h with SOC falling
     cruise50 = (t > 910) & (t < 960)
     assert (mode[cruise50] == HevMode.ELECTRIC.value).all() and not ice_on[cruise50].any()
