@@ -335,6 +335,9 @@ def param_value_problem(type_: str, lo: float | None, hi: float | None, unit: st
 PARAM_ORDER: Final = (
     ("soc_load_increase_on", "soc_load_increase_off",
      "the load increase switches on below the first and off above the second (hysteresis)"),
+    ("soc_load_increase_off", "soc_target",
+     "the ICE is kept on to charge until the effective SOC is above the first, the SOC control "
+     "charges only up to the second: above it the ICE would run on without charging"),
 )
 
 

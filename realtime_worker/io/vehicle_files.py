@@ -240,6 +240,12 @@ class StrategyCfg(_Strict):
                 f"soc_load_increase_on ({self.soc_load_increase_on}) must be below "
                 f"soc_load_increase_off ({self.soc_load_increase_off}): that is the hysteresis"
             )
+        if not self.soc_load_increase_off < self.soc_target - self.soc_control_deadband:
+            raise ValueError(
+                f"soc_load_increase_off ({self.soc_load_increase_off}) must be below soc_target "
+                f"- soc_control_deadband ({self.soc_target} - {self.soc_control_deadband}): "
+                "the ICE kept on to charge above that would run on without charging"
+            )
         return self
 
 

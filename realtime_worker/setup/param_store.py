@@ -8,7 +8,8 @@ boundary, so a step never sees a half-applied batch (while no loop runs, the wor
 
 A batch is all or nothing: one bad edit refuses the whole batch with a reason per parameter,
 as does a batch that, with the values in force and the queued batches, breaks a cross-field
-rule (``contract.param_order_problems``: the SOC hysteresis' on below off).
+rule (``contract.param_order_problems``: the SOC hysteresis' on below off, off below the SOC
+target).
 Frozen parameters (``live=False``, PyBaMM's non-``[input]`` parameters) change only while no
 run is active; this is checked at submit *and* again at apply, because a run may have started
 in between. Every applied or refused edit produces one event per parameter,

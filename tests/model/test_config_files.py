@@ -55,6 +55,7 @@ def test_default_vehicles_load() -> None:
         ({"battery": ...}, "topology parallel_p2 needs sections: battery"),
         ({"gearbox__ratios": [3.5, 3.6, 1.0]}, "ratios must decrease"),
         ({"strategy__soc_load_increase_off": 0.40}, "hysteresis"),
+        ({"strategy__soc_load_increase_off": 0.509}, "must be below soc_target"),
         ({"battery__soc_min": 0.9, "battery__soc_max": 0.5}, "soc_min"),
         ({"ice__maps": "maps/does_not_exist"}, "not a directory"),
         ({"topology": "series"}, "topology"),
