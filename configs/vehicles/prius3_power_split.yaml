@@ -7,7 +7,7 @@ description: Input power split HEV, Prius 3-like (THS-II), ICE on its optimal li
 sources:
   - docs/vehicle_data.md
 topology: power_split
-soc_init: 0.60  # the SOC controller's target (middle of 0.55-0.65)
+soc_init: 0.60  # the SOC control's target (strategy.soc_target)
 body:
   mass_kg: 1455            # kerb mass 1380 kg + 75 kg driver (test mass)
   rot_mass_coeff: 1.02     # wheels, brakes, axle; ICE, MG1, MG2 and ring are explicit
@@ -83,12 +83,17 @@ strategy:
   e_drive_hysteresis_w: 3000
   start_reserve_nm: 0
   soc_edrive_min: 0.45
-  soc_load_increase_on: 0.55   # SOC controller: target 0.60, proportional band +-0.05
-  soc_load_increase_off: 0.65
+  soc_load_increase_on: 0.50   # (P2 hysteresis: not used by the power split's ECU)
+  soc_load_increase_off: 0.55
+  soc_target: 0.60               # SOC control (the P2's): towards this effective SOC
+  soc_target_kinetic_share: 0.5  # of the kinetic energy braking to rest brings back
+  soc_control_gain_w: 2000       # charging power per 1 % SOC below the target
+  soc_control_deadband: 0.005
+  load_reduction_power_max_w: 8000  # discharging power (ICE load taken over) at most
   soc_ice_start_for_charge: 0.50
   load_increase_torque_nm: 0
   load_increase_load_share: 0.7
-  load_increase_power_max_w: 8000  # charging power at the band's edge
+  load_increase_power_max_w: 8000  # charging power at most
   soc_boost_min: 0.45
   soc_standstill_charge: 0.30
   standstill_charge_speed_rpm: 1200

@@ -17,11 +17,10 @@ meaning carries over (live-editable the same way):
 * the ICE runs on its optimal operating line (model/ice_lines.py) at the power the wheels and
   the SOC controller ask for: MG1 holds the line's speed (a computed-torque speed control on
   the carrier), the ICE gets the line's torque;
-* SOC control: charging power = ``load_increase_power_max_w`` x (SOC target - SOC) / half band,
-  clipped to +-1, with target and band from ``soc_load_increase_on``/``_off`` (the band's
-  middle and half width); the target is lowered at speed by the SOC the recuperation of the
-  kinetic energy will bring back (KINETIC_RECOVERY_SHARE); below ``soc_edrive_min`` the ICE
-  runs whatever the power;
+* SOC control: the P2's (``hev_ecu.soc_control_power_w`` on ``hev_ecu.effective_soc``, the
+  SOC plus the share ``soc_target_kinetic_share`` of the kinetic energy braking will bring
+  back): the charging (or, negative, discharging) power is added to the ICE's; below
+  ``soc_edrive_min`` the ICE runs whatever the power;
 * the ICE starts by MG1 spinning the carrier to ICE_START_SPEED (fuel from the firing speed
   on); it stops by MG1 braking the carrier to rest, where it is held;
 * braking: MG2 recuperates within its and the battery's limits above ``regen_speed_min_mps``,
@@ -40,7 +39,13 @@ from realtime_worker.model.drivetrain import Coupling, DrivetrainState
 from realtime_worker.model.energy import Energy
 from realtime_worker.model.gearbox import Gearbox, ShiftPhase
 from realtime_worker.model.gearbox_oil import GearboxOil, GearboxOilSetup
-from realtime_worker.model.hev_ecu import EcuOutput, HevMode, IceOnReason
+from realtime_worker.model.hev_ecu import (
+    EcuOutput,
+    HevMode,
+    IceOnReason,
+    effective_soc,
+    soc_control_power_w,
+)
 from realtime_worker.model.ice import Ice, IceState
 from realtime_worker.model.ice_lines import optimal_line
 from realtime_worker.model.maps import Table1D
@@ -54,11 +59,6 @@ ICE_ACCEL_MAX_RAD_S2 = 400.0  # and never faster than this (MG1 torque and comfo
 ICE_MIN_OFF_S = 2.0  # a stopped ICE stays off at least this long
 ICE_MIN_POWER_W = 3e3  # a running ICE delivers at least this (below: poor BSFC, switch off)
 ICE_STOPPED_RAD_S = 1.0  # an unfuelled carrier below this is brought to rest and held
-# share of the vehicle's kinetic energy a deceleration brings back into the battery: the
-# SOC target is lowered by it at speed, so the recuperation that follows finds room. The
-# NEDC's final 120 -> 0 km/h deceleration recovers 0.62 of it with the Prius-like car; 0.5
-# keeps both NEDC and WLTC 3b charge-balanced within 1 % of the fuel energy (0.6: WLTC 1.1 %)
-KINETIC_RECOVERY_SHARE = 0.5
 MOVING_SPEED_MPS = 0.1
 
 
@@ -66,7 +66,7 @@ class PowerSplitEcu:
     """Mode, ICE operating point and machine torques of a power split (see module text)."""
 
     __slots__ = ("s", "dyn", "mg1", "mg2", "line", "ice_p_max_w", "ring_share", "out",
-                 "on_time_s", "off_time_s", "t_mg1_nm", "soc_per_v2")
+                 "on_time_s", "off_time_s", "t_mg1_nm", "m_kin_kg")
 
     def __init__(self, s: StrategyParams, dyn: SplitDynamics, mg1: EmParams, mg2: EmParams,
                  vp: VehicleParams) -> None:
@@ -82,20 +82,7 @@ class PowerSplitEcu:
         self.on_time_s = 0.0
         self.off_time_s = math.inf
         self.t_mg1_nm = 0.0
-        bat = vp.battery
-        assert bat is not None
-        # SOC the recuperation of 1/2 m v^2 will add, per (m/s)^2
-        self.soc_per_v2 = (KINETIC_RECOVERY_SHARE * 0.5 * vp.body.mass_kg
-                           * vp.body.rot_mass_coeff / bat.energy_nom_j)
-
-    def _soc_power_w(self, soc: float, v_mps: float) -> float:
-        s = self.s
-        target = (0.5 * (s.soc_load_increase_on + s.soc_load_increase_off)
-                  - self.soc_per_v2 * v_mps * v_mps)
-        half = max(0.5 * (s.soc_load_increase_off - s.soc_load_increase_on), 1e-3)
-        x = (target - soc) / half
-        x = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
-        return s.load_increase_power_max_w * x
+        self.m_kin_kg = vp.body.mass_kg * vp.body.rot_mass_coeff
 
     def step(self, dt_s: float, v_mps: float, f_drive_dem_n: float, f_brake_dem_n: float,
              ice: Ice, w_ice: float, a_v_mps2: float, bat: Battery) -> EcuOutput:
@@ -112,7 +99,8 @@ class PowerSplitEcu:
         moving = v_mps > MOVING_SPEED_MPS
         braking = f_brake_dem_n > 0.0
         p_wheel = f_drive_dem_n * v_mps
-        p_chg = self._soc_power_w(bat.soc, v_mps)
+        p_chg = soc_control_power_w(s, effective_soc(s, bat.soc, v_mps, self.m_kin_kg,
+                                                     bat.p.energy_nom_j))
         p_ice = p_wheel + p_chg
         reasons = IceOnReason.NONE
         if not braking and moving:
