@@ -77,7 +77,10 @@ gearbox:
   downshift_rpm_at_pedal1: 2500
   min_input_speed_rpm: 1000
   torque_phase_s: 0.15
-  sync_tau_s: 0.08
+  # input speed synchronisation of a gear change (the ECU's torque intervention): the 1-2
+  # upshift slows a coupled ICE by ~1100 rpm: at 0.5 s the virtual bench's dyno (450 N m,
+  # 0.25 kg m2) follows it with margin (-343 N m at most on the backend tests' urban trace)
+  sync_tau_s: 0.5
   neutral_time_s: 0.3
   min_gear_hold_s: 1.0
   # gearbox oil with the thermal ICE (docs/thermal_model.md, "Gearbox oil"): cold-gearbox

@@ -33,7 +33,9 @@ class Conventional(ClutchedDriveline):
         super().__init__(vp, ice, Coupling(1.0, math.inf, True), INPUT_SHAFT_INERTIA_KG_M2,
                          gearbox_oil)
         ice.state = IceState.RUNNING
-        self.ecu = ConventionalEcu(vp.ice.inertia_kg_m2 + INPUT_SHAFT_INERTIA_KG_M2)
+        assert vp.gearbox is not None  # ClutchedDriveline checked it
+        self.ecu = ConventionalEcu(vp.ice.inertia_kg_m2 + INPUT_SHAFT_INERTIA_KG_M2,
+                                   vp.gearbox.sync_tau_s)
         d = self.drive
         d.w_ice = vp.ice.idle_speed_rad_s
         d.w_em = vp.ice.idle_speed_rad_s

@@ -53,7 +53,6 @@ LOAD_INCREASE_MIN_SPEED_RAD_S = 1.0  # floor of the speed in the load-increase p
 SOC_CONTROL_GAIN_UNIT = 0.01  # StrategyParams.soc_control_gain_w is per 1 % SOC deficit
 BOOST_MIN_GAP_NM = 1.0  # torque gaps below this are rounding, not a boost demand
 ICE_SYNC_TAU_S = 0.15  # the just-fired ICE is brought to EM speed in about this time
-GEARBOX_SYNC_TAU_S = 0.08  # EM speed synchronisation for a gear change
 # conventional ECU: ICE torque request while braking (overrun, fuel cut) ...
 CONVENTIONAL_BRAKE_TORQUE_NM = -1.0
 # ... and the lowest speed the alternator load is computed at (no division near zero)
@@ -143,15 +142,17 @@ class EcuOutput:
 
 class HevEcu:
     __slots__ = ("s", "em", "k0_max_nm", "j_ice", "j_em", "m_kin_kg", "out", "li_active",
-                 "charge_active", "ice_on_time_s", "t_ice_prev_nm", "soc_eff")
+                 "charge_active", "ice_on_time_s", "t_ice_prev_nm", "soc_eff", "sync_tau_s")
 
     def __init__(
         self, s: StrategyParams, em: EmParams, k0_max_nm: float, j_ice: float, j_em: float,
-        m_kin_kg: float,
+        m_kin_kg: float, sync_tau_s: float,
     ) -> None:
         """``m_kin_kg``: the vehicle's mass with its rotating parts (lambda m of Eq. 6), for
-        the kinetic energy of the effective SOC."""
+        the kinetic energy of the effective SOC; ``sync_tau_s``: the gearbox's speed
+        synchronisation time constant (GearboxParams.sync_tau_s)."""
         self.s = s
+        self.sync_tau_s = sync_tau_s
         self.m_kin_kg = m_kin_kg
         self.soc_eff = math.nan  # effective SOC of the last step (see soc_effective)
         self.em = em
@@ -478,17 +479,18 @@ class HevEcu:
         if target < 0.0:
             return
         j = self.j_em + (self.j_ice if ice_coupled else 0.0)
-        t = o.t_em_nm + j * (target - w_em) / GEARBOX_SYNC_TAU_S
+        t = o.t_em_nm + j * (target - w_em) / self.sync_tau_s
         o.t_em_nm = max(-t_gen_max, min(t_mot_max, t))
 
 
 class ConventionalEcu:
     """ECU of the conventional twin: the ICE always runs, friction brakes only."""
 
-    __slots__ = ("j_in", "out")
+    __slots__ = ("j_in", "out", "sync_tau_s")
 
-    def __init__(self, j_in: float) -> None:
+    def __init__(self, j_in: float, sync_tau_s: float) -> None:
         self.j_in = j_in
+        self.sync_tau_s = sync_tau_s  # GearboxParams.sync_tau_s
         self.out = EcuOutput()
         self.out.mode = HevMode.ICE_ONLY
         self.out.reasons = IceOnReason.CONVENTIONAL
@@ -515,7 +517,7 @@ class ConventionalEcu:
             t += ice.p.accessory_power_w / ice.p.alternator_efficiency / max(
                 w_in, ALTERNATOR_MIN_SPEED_RAD_S)
         if sync_target_rad_s >= 0.0:
-            t += self.j_in * (sync_target_rad_s - w_in) / ICE_SYNC_TAU_S
+            t += self.j_in * (sync_target_rad_s - w_in) / self.sync_tau_s
         o.t_ice_target_nm = t
         o.t_em_nm = 0.0
         return o

@@ -38,8 +38,10 @@ class ParallelP2(ClutchedDriveline):
         self.k0_params: ClutchParams = k0
         self.bat = Battery(bat, vp.soc_init)
         self.battery = self.bat
+        assert vp.gearbox is not None  # ClutchedDriveline checked it
         self.ecu = HevEcu(strategy, em, k0.capacity_max_nm, vp.ice.inertia_kg_m2,
-                          em.inertia_kg_m2, vp.body.rot_mass_coeff * vp.body.mass_kg)
+                          em.inertia_kg_m2, vp.body.rot_mass_coeff * vp.body.mass_kg,
+                          vp.gearbox.sync_tau_s)
         self.t_mot_max_nm = 0.0  # EM torque bounds of this step (EM and battery limits)
         self.t_gen_max_nm = 0.0
         self.p_em_el_w = 0.0

@@ -38,7 +38,9 @@ def _split_step(hev: VehicleParams, soc_eff: float) -> tuple[HevEcu, MapIce]:
     m = hev.body.rot_mass_coeff * hev.body.mass_kg
     e_nom = hev.battery.energy_nom_j
     soc = soc_eff - 0.6 * 0.5 * m * V_MPS**2 / e_nom
-    ecu = HevEcu(s, hev.em, 400.0, hev.ice.inertia_kg_m2, hev.em.inertia_kg_m2, m)
+    assert hev.gearbox is not None
+    ecu = HevEcu(s, hev.em, 400.0, hev.ice.inertia_kg_m2, hev.em.inertia_kg_m2, m,
+                 hev.gearbox.sync_tau_s)
     ice = MapIce(hev.ice, running=True)
     ecu.step(0.001, V_MPS, T_DEMAND_NM * K_ACTIVE, 0.0, K_ACTIVE, ice, W_RAD_S, W_RAD_S, True,
              Battery(hev.battery, soc), -1.0, 300.0, 300.0)
