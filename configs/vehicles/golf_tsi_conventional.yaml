@@ -60,8 +60,9 @@ gearbox:
   min_input_speed_rpm: 1000
   torque_phase_s: 0.15
   # input speed synchronisation of a gear change (the ECU's torque intervention): the 1-2
-  # upshift slows the ICE by ~1100 rpm in about this time constant
-  sync_tau_s: 0.2
+  # upshift slows the ICE by ~1100 rpm in about this time constant (the conventional ECU's
+  # earlier fixed 0.15 s)
+  sync_tau_s: 0.15
   neutral_time_s: 0.3
   min_gear_hold_s: 1.0
   # gearbox oil with the thermal ICE (docs/thermal_model.md, "Gearbox oil"): cold-gearbox
