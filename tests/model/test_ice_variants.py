@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -79,17 +80,24 @@ def test_thermal_ice_burns_the_cold_friction_and_delivers_the_target(
     assert row.coolant_temp_k == cold.coolant_temp_k and row.friction_torque_nm > 0.0
 
 
-def test_fmu_ice_steps_the_fmu_with_this_steps_target(hev: VehicleParams,
-                                                      tmp_path: Path) -> None:
+def _toy_fmu_engine(hev: VehicleParams, tmp_path: Path) -> Any:
+    """The toy FMU of tests/thermal/test_fmu_ice.py, built here, as the vehicle's FMU ICE."""
     pytest.importorskip("fmpy")
     builder = pytest.importorskip("pythonfmu.builder")
     from realtime_worker.io.fmu_ice import FmuEngine, FmuIce, FmuMapping
-    from tests.thermal.test_fmu_ice import ETA, FMU_SOURCE, FULL_LOAD_NM, GOOD, LHV_J_KG
+    from tests.thermal.test_fmu_ice import FMU_SOURCE, GOOD
 
     src = tmp_path / "toy_engine.py"
     src.write_text(FMU_SOURCE)
     path = Path(builder.FmuBuilder.build_FMU(src, dest=tmp_path))
-    ice = FmuEngine(hev.ice, FmuIce(path, FmuMapping.model_validate(GOOD)), uses_pedal=False)
+    return FmuEngine(hev.ice, FmuIce(path, FmuMapping.model_validate(GOOD)), uses_pedal=False)
+
+
+def test_fmu_ice_steps_the_fmu_with_this_steps_target(hev: VehicleParams,
+                                                      tmp_path: Path) -> None:
+    from tests.thermal.test_fmu_ice import ETA, FULL_LOAD_NM, LHV_J_KG
+
+    ice = _toy_fmu_engine(hev, tmp_path)
     try:
         assert isinstance(ice, Ice) and ice.kind is IceKind.FMU
         w = hev.ice.firing_speed_rad_s + 100.0
@@ -113,18 +121,12 @@ def test_fmu_torque_answers_the_ecu_command_of_the_same_step(hev: VehicleParams,
     this step's drivetrain. Checked against the toy FMU's own equations: torque = min(demand,
     full load), fuel = max(torque x speed, 0) / (eta x LHV); a command one step late would
     answer the target of the step before."""
-    pytest.importorskip("fmpy")
-    builder = pytest.importorskip("pythonfmu.builder")
     from realtime_worker.io.cycle_files import load_cycle_csv
-    from realtime_worker.io.fmu_ice import FmuEngine, FmuIce, FmuMapping
     from realtime_worker.model.channels import CHANNEL_INDEX
     from realtime_worker.model.simulation import Simulation
-    from tests.thermal.test_fmu_ice import ETA, FMU_SOURCE, FULL_LOAD_NM, GOOD, LHV_J_KG
+    from tests.thermal.test_fmu_ice import ETA, FULL_LOAD_NM, LHV_J_KG
 
-    src = tmp_path / "toy_engine.py"
-    src.write_text(FMU_SOURCE)
-    path = Path(builder.FmuBuilder.build_FMU(src, dest=tmp_path))
-    ice = FmuEngine(hev.ice, FmuIce(path, FmuMapping.model_validate(GOOD)), uses_pedal=False)
+    ice = _toy_fmu_engine(hev, tmp_path)
     # a hard acceleration: above the e-drive limit, so the HEV-ECU starts the ICE
     cycle = load_cycle_csv("time_s,speed_kmh\n0,0\n6,90\n8,90\n", name="hard")
     sim = Simulation(hev, cycle, DT, ice)
