@@ -10,6 +10,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import httpx
+
 # Listen ports for test servers come from below the kernel's ephemeral range (Linux default
 # 32768..60999): a port the OS handed out by bind(0) is an ephemeral one, which any outgoing
 # connection may take as its source port before the server binds it, including a worker that
@@ -71,3 +73,12 @@ def start_args(cycle: str | Path, run_id: str | None = None, fmu_file: Path | No
     if run_id is not None:
         args["run_id"] = run_id
     return args
+
+
+def backend_healthy(base_url: str, **client: Any) -> bool:
+    """``GET {base_url}/api/health`` answers 200; False while the backend does not listen yet.
+    ``client``: more httpx arguments (e.g. ``verify`` with the site's CA)."""
+    try:
+        return httpx.get(f"{base_url}/api/health", timeout=1, **client).status_code == 200
+    except httpx.HTTPError:
+        return False

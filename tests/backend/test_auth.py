@@ -15,7 +15,7 @@ from backend.app import create_app
 from backend.launcher import settings_env
 from backend.settings import BindRefused, Settings
 from tests.backend.conftest import REPO, Backend, make_settings
-from tests.helpers import free_port, wait_for
+from tests.helpers import backend_healthy, free_port, wait_for
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -134,7 +134,7 @@ def test_first_start_prints_admin_login_url_that_works_once(tmp_path: Path) -> N
         assert url.startswith(f"http://127.0.0.1:{settings.port}/#/login?token=")
         token = url.split("token=", 1)[1]
         base = f"http://127.0.0.1:{settings.port}"
-        wait_for(lambda: _up(base), 30.0, "backend up")
+        wait_for(lambda: backend_healthy(base), 30.0, "backend up")
         r = httpx.get(f"{base}/api/auth/token", params={"token": token}, timeout=5)
         assert r.status_code == 200, r.text
         me = httpx.get(f"{base}/api/auth/me", timeout=5,
@@ -146,10 +146,3 @@ def test_first_start_prints_admin_login_url_that_works_once(tmp_path: Path) -> N
         proc.terminate()
         proc.wait(timeout=15)
         reader.join(timeout=5)
-
-
-def _up(base: str) -> bool:
-    try:
-        return httpx.get(f"{base}/api/health", timeout=1).status_code == 200
-    except httpx.HTTPError:
-        return False

@@ -18,7 +18,7 @@ import pytest
 from backend.launcher import settings_env
 from realtime_worker.io import zenoh_auth
 from tests.backend.conftest import REPO, make_settings
-from tests.helpers import free_port, wait_for
+from tests.helpers import backend_healthy, free_port, wait_for
 
 pytestmark = pytest.mark.timeout(180)  # each start imports the backend: slow on a busy machine
 
@@ -26,13 +26,6 @@ pytestmark = pytest.mark.timeout(180)  # each start imports the backend: slow on
 def _env(tmp: Path, **extra: str) -> dict[str, str]:
     settings = make_settings(tmp, free_port(), port=free_port())
     return {**os.environ, **settings_env(settings), "PYTHONPATH": str(REPO), **extra}
-
-
-def _healthy(c: httpx.Client) -> bool:
-    try:
-        return c.get("/api/health").status_code == 200
-    except httpx.ConnectError:
-        return False
 
 
 def test_https_only_secure_cookie_and_https_link(tmp_path: Path) -> None:
@@ -52,7 +45,8 @@ def test_https_only_secure_cookie_and_https_link(tmp_path: Path) -> None:
         ca = ssl.create_default_context(cafile=str(cert / "ca.pem"))
         with httpx.Client(base_url=f"https://127.0.0.1:{port}", verify=ca) as c:
             # the link is logged during app start-up, before uvicorn listens: refused until then
-            wait_for(lambda: _healthy(c), 60.0, "HTTPS health")
+            wait_for(lambda: backend_healthy(f"https://127.0.0.1:{port}", verify=ca), 60.0,
+                     "HTTPS health")
             r = c.get("/api/auth/token", params={"token": link[1]})
             assert r.status_code == 200, r.text
             assert "Secure" in r.headers["set-cookie"], r.headers["set-cookie"]

@@ -21,7 +21,7 @@ from websockets.sync.client import connect
 from backend.app import create_app
 from backend.launcher import settings_env
 from tests.backend.conftest import REPO, Backend, backend, make_settings  # noqa: F401
-from tests.helpers import free_port, wait_for
+from tests.helpers import backend_healthy, free_port, wait_for
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -129,7 +129,7 @@ def served(tmp_path: Path) -> Iterator[tuple[str, list[str], str]]:
 
 def test_tokens_stay_out_of_the_access_log(served: tuple[str, list[str], str]) -> None:
     base, lines, one_time = served
-    wait_for(lambda: _up(base), 30.0, "backend up")
+    wait_for(lambda: backend_healthy(base), 30.0, "backend up")
     banner = len(lines)  # the first-login banner carries the one-time link by design
     r = httpx.get(f"{base}/api/auth/token", params={"token": one_time}, timeout=5)
     assert r.status_code == 200, r.text
@@ -147,10 +147,3 @@ def test_tokens_stay_out_of_the_access_log(served: tuple[str, list[str], str]) -
     assert "GET /api/auth/token?token=*** HTTP/1.1" in log, log
     assert "WebSocket /api/benches/b1/live?token=***" in log, log
     assert one_time not in log and session not in log, log
-
-
-def _up(base: str) -> bool:
-    try:
-        return httpx.get(f"{base}/api/health", timeout=1).status_code == 200
-    except httpx.HTTPError:
-        return False
