@@ -51,6 +51,9 @@ def test_formats_in_the_browser(page: Any, stack: Stack) -> None:
         units: [par.displayOf(soc).unit, par.displayOf(lam).unit,
                 par.displayOf({ name: 'x_w', unit: 'W', type: 'float' }).unit],
         shown: par.shown(soc, 0.45),
+        // a run stopped before it moved: no per-distance figure (null), still a fuel line
+        still: hist.headlineKpis({ results: { fuel_l_per_100km: null, distance_km: 0,
+                                              soc_start: 0.5, soc_end: 0.5 } }),
       };
     }""")
     assert out["d"] == ["-12 s", "-1 min 15 s", "-0.250 s", "0 s", "48 s", "6 min 0 s",
@@ -64,6 +67,8 @@ def test_formats_in_the_browser(page: Any, stack: Stack) -> None:
     assert out["lamOut"] == [None, "outside [0.8, 1.2]"]  # no stray "1" after the bounds
     assert out["units"] == ["%", "", "kW"]  # operator units (units.js)
     assert out["shown"] == "45"
+    assert [k[0] for k in out["still"]] == ["fuel", "SOC", "distance"], out["still"]
+    assert out["still"][0][1] == "— too short: 0.00 km", out["still"]
 
 
 def test_history_headline_kpis_reason_and_compare(page: Any, stack: Stack) -> None:

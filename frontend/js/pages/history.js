@@ -86,7 +86,11 @@ export function headlineKpis(run) {
   const r = run.results || {};
   const num = (k) => typeof r[k] === "number";
   const out = [];
-  for (const k of ["fuel_l_per_100km", "fuel_l_per_100km_soc_corrected"]) if (num(k)) out.push([kpiLabel(k), ...kpiShown(run, k)]);
+  // A run stopped before it moved has no per-distance figure (null): it still reads
+  // "fuel — too short", never a missing line.
+  for (const k of ["fuel_l_per_100km", "fuel_l_per_100km_soc_corrected"]) {
+    if (num(k) || (k in r && perDistanceNote(run, k))) out.push([kpiLabel(k), ...kpiShown(run, k)]);
+  }
   if (num("soc_start") || num("soc_end")) {
     out.push(["SOC", `${num("soc_start") ? kpiText("soc_start", r.soc_start) : "—"} → ${num("soc_end") ? kpiText("soc_end", r.soc_end) : "—"}`]);
   }
