@@ -137,6 +137,18 @@ class Stack:
         b = self.api("otto").get(f"/api/benches/{self.bench}").json()
         return str(b["status"].get("state", "")) if b["alive"] else "offline"
 
+    def make_idle(self, timeout_s: float = 60.0) -> None:
+        """Bring the bench to idle whatever an earlier test left: wait for a run still going
+        to end, reset an ended one."""
+        def idle() -> bool:
+            state = self.bench_state()
+            if state in ("finished", "aborted", "failed", "fault"):
+                self.api("otto").post(f"/api/benches/{self.bench}/reset")
+            return state == "idle"
+
+        wait_for(idle, timeout_s, "bench idle (a run left by an earlier test ended and reset)",
+                 poll_s=0.2)
+
     def stop(self) -> None:
         for c in self._clients.values():
             c.close()

@@ -249,12 +249,17 @@ def test_rerun_viewer_shows_the_run(playwright_instance: Any, stack: Stack) -> N
         urls: list[str] = []
         page.on("request", lambda r: urls.append(r.url))
         login(page, stack, "otto")
+        stack.make_idle()
         page.goto(f"{stack.url}/#/console/{stack.bench}")
-        if stack.bench_state() != "idle" and page.locator("#btn-reset").is_enabled():
-            page.locator("#btn-reset").click()
+        expect(page.locator("#state .badge")).to_have_text("idle")
         expect(page.locator("#btn-start")).to_be_enabled()
         start_short_run(page)
-        expect(page.locator("#state .badge")).to_have_text(re.compile("running|finished"))
+        # the console says what became of the start ("Run ... started" or why it was refused)
+        expect(page.locator("#toast")).to_contain_text(re.compile("started|refused"),
+                                                       timeout=20_000)
+        expect(page.locator("#toast")).to_contain_text("started")
+        expect(page.locator("#state .badge")).to_have_text(re.compile("running|finished"),
+                                                           timeout=20_000)
         # the viewer shows once the run has data in it ("Waiting for a run" until then)
         expect(page.frame_locator("#rerun").locator("canvas")).to_be_visible(timeout=60_000)
         box = page.locator("#rerun")

@@ -37,9 +37,7 @@ def test_console_and_viewer_run_under_the_csp(playwright_instance: Any, stack: S
             page.wait_for_load_state("networkidle")
         # the console shows the viewer once a run sends data ("Waiting for a run" before)
         api = stack.api("otto")
-        if stack.bench_state() in ("finished", "aborted", "failed", "fault"):
-            assert api.post(f"/api/benches/{stack.bench}/reset").status_code == 200
-        wait_for(lambda: stack.bench_state() == "idle", 30.0, "bench idle")
+        stack.make_idle()
         r = api.post(f"/api/benches/{stack.bench}/runs", json={"cycle": "nedc"})
         assert r.status_code == 201, r.text
         page.goto(f"{stack.url}/#/console/{stack.bench}")
