@@ -115,6 +115,16 @@ def _run_fmu(args: argparse.Namespace) -> RunFmu | None:
     return RunFmu(Path(args.fmu_path).resolve(), mapping_path=Path(args.fmu_mapping_path))
 
 
+def _compare(args: argparse.Namespace) -> int:
+    from realtime_worker.offline.simulate import compare, format_comparison
+
+    table = compare(list(args.vehicles), args.cycle, Path(args.out), dt_s=args.dt,
+                    plots=not args.no_plots, progress=not args.quiet)
+    print(format_comparison(table))
+    print(f"results in {args.out}/ (compare.json, compare.md, fig5_topologies.png)")
+    return 0
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from realtime_worker.offline.simulate import format_summary, simulate
 
@@ -157,6 +167,21 @@ def main(argv: list[str] | None = None) -> int:
     sim.add_argument("--output-rate-hz", type=float, default=100.0,
                      help="timeseries.parquet sample rate (default 100 Hz)")
     sim.set_defaults(func=_simulate)
+    from realtime_worker.offline.simulate import TOPOLOGY_SET
+
+    cmp_ = sub.add_parser(
+        "compare", help="several vehicles on one cycle: one Fig. 5 of their ICE operating "
+        "points and one table (fuel, charge balance, BSFC)",
+        epilog="--vehicles also takes YAML file paths")
+    cmp_.add_argument("--cycle", required=True, help="a library or uploaded cycle by name")
+    cmp_.add_argument("--vehicles", nargs="+", default=list(TOPOLOGY_SET),
+                      help="vehicles of configs/vehicles/ (default: one per topology, "
+                      + ", ".join(TOPOLOGY_SET) + ")")
+    cmp_.add_argument("--dt", type=float, default=0.001, help="step in s (default 0.001)")
+    cmp_.add_argument("--out", required=True, help="output folder")
+    cmp_.add_argument("--no-plots", action="store_true")
+    cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
+    cmp_.set_defaults(func=_compare)
     add_serve_parser(sub)
     add_credentials_parser(sub)
     args = ap.parse_args(argv)

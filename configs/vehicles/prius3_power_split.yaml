@@ -7,6 +7,7 @@ description: Input power split HEV, Prius 3-like (THS-II), ICE on its optimal li
 sources:
   - docs/vehicle_data.md
 topology: power_split
+conventional_twin: prius3_conventional.yaml
 soc_init: 0.60  # the SOC control's target (strategy.soc_target)
 body:
   mass_kg: 1455            # kerb mass 1380 kg + 75 kg driver (test mass)

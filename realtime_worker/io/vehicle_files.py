@@ -34,6 +34,7 @@ from realtime_worker.model.params import (
     GearboxParams,
     IceParams,
     PlanetaryParams,
+    SeriesParams,
     StrategyParams,
     Topology,
     VehicleParams,
@@ -153,6 +154,15 @@ class PlanetaryCfg(_Strict):
         return self
 
 
+class SeriesCfg(_Strict):
+    """Series hybrid (model/series.py): generator geared to the ICE, traction machine geared
+    to the axle, no mechanical path from the ICE to the wheels."""
+
+    generator_ratio: Annotated[float, Field(gt=0.2, lt=10)]  # MG1 speed / ICE speed
+    traction_ratio: Annotated[float, Field(gt=1, lt=20)]  # MG2 speed / wheel speed
+    shaft_inertia_kg_m2: Annotated[float, Field(ge=0, lt=1)] = 0.01
+
+
 class BatteryCfg(_Strict):
     maps: str
     energy_nom_kwh: Annotated[float, Field(gt=0.1, lt=300)]
@@ -262,6 +272,8 @@ class StrategyCfg(_Strict):
     # 5..250 N m, as the live parameter (below ~5 N m the coupled ICE would only drag)
     cat_heating_ice_torque_max_nm: Annotated[
         float, Field(ge=5.0, le=250.0, strict=True, allow_inf_nan=False)] | None = None
+    # series hybrid: 0 = load following; > 0 = thermostat at this ICE power (model/series.py)
+    genset_thermostat_power_w: Annotated[float, Field(ge=0, le=150e3)] = 0.0
 
     @model_validator(mode="after")
     def _hyst(self) -> StrategyCfg:
@@ -292,7 +304,7 @@ class VehicleCfg(_Strict):
     name: str
     description: str = ""
     sources: list[str] = []
-    topology: Literal["parallel_p2", "conventional", "power_split"]
+    topology: Literal["parallel_p2", "conventional", "power_split", "series"]
     conventional_twin: str | None = None  # file in configs/vehicles/ to compare against
     soc_init: Share = 0.5
     body: BodyCfg
@@ -301,6 +313,7 @@ class VehicleCfg(_Strict):
     em: EmCfg | None = None  # the P2's EM; the power split's traction machine MG2
     mg1: EmCfg | None = None  # power split: the generator on the sun
     planetary: PlanetaryCfg | None = None
+    series: SeriesCfg | None = None
     battery: BatteryCfg | None = None
     k0: ClutchCfg | None = None
     driving_clutch: ClutchCfg | None = None
@@ -314,12 +327,14 @@ class VehicleCfg(_Strict):
             raise ValueError("a parallel_p2 vehicle feeds its accessories from the battery: "
                              "set battery.aux_power_w, not ice.accessory_power_w")
         parts = {"em": self.em, "mg1": self.mg1, "planetary": self.planetary,
+                 "series": self.series,
                  "battery": self.battery, "k0": self.k0, "strategy": self.strategy,
                  "hybridisation": self.hybridisation, "gearbox": self.gearbox,
                  "driving_clutch": self.driving_clutch}
         needs = {"parallel_p2": ("em", "battery", "k0", "strategy", "gearbox", "driving_clutch"),
                  "conventional": ("gearbox", "driving_clutch"),
-                 "power_split": ("em", "mg1", "planetary", "battery", "strategy")}[self.topology]
+                 "power_split": ("em", "mg1", "planetary", "battery", "strategy"),
+                 "series": ("em", "mg1", "series", "battery", "strategy")}[self.topology]
         allowed = needs + (("hybridisation",) if self.topology == "parallel_p2" else ())
         missing = [k for k in needs if parts[k] is None]
         if missing:
@@ -433,6 +448,7 @@ def strategy_params(c: StrategyCfg) -> StrategyParams:
                                     else c.e_drive_min_coolant_temp_c + ZERO_C_K),
         cat_heating_ice_torque_max_nm=(math.inf if c.cat_heating_ice_torque_max_nm is None
                                        else c.cat_heating_ice_torque_max_nm),
+        genset_thermostat_power_w=c.genset_thermostat_power_w,
     )
 
 
@@ -512,6 +528,7 @@ def to_params(cfg: VehicleCfg, source: str = "<vehicle>") -> VehicleParams:
         mg1=mg1,
         planetary=(None if cfg.planetary is None
                    else PlanetaryParams(**cfg.planetary.model_dump())),
+        series=None if cfg.series is None else SeriesParams(**cfg.series.model_dump()),
     )
 
 

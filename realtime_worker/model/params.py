@@ -24,6 +24,7 @@ class Topology(Enum):
     PARALLEL_P2 = "parallel_p2"  # ICE - K0 - EM - driving clutch(es) - gearbox - axle
     CONVENTIONAL = "conventional"  # ICE - driving clutch(es) - gearbox - axle
     POWER_SPLIT = "power_split"  # ICE on the carrier, MG1 on the sun, ring + MG2 to the axle
+    SERIES = "series"  # ICE - MG1 (generator); MG2 alone drives the axle
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,6 +167,9 @@ class StrategyParams:
     # warm-up: ICE torque limit while the engine ECU heats the catalyst (the EM
     # carries the rest), so the retarded ignition can act; inf = off (the default)
     cat_heating_ice_torque_max_nm: float = math.inf
+    # series hybrid: 0 = load following; > 0 = thermostat, the ICE runs at this power on its
+    # optimal line while the effective SOC is between soc_load_increase_on and _off
+    genset_thermostat_power_w: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -178,6 +182,16 @@ class PlanetaryParams:
     final_drive: float  # ring speed / wheel speed (counter gear and differential)
     carrier_inertia_kg_m2: float  # carrier and pinions (the ICE's crank is the ICE's)
     ring_inertia_kg_m2: float  # ring, counter gear (reflected to the ring)
+
+
+@dataclass(frozen=True, slots=True)
+class SeriesParams:
+    """Series hybrid (model/series.py): the generator geared to the ICE, the traction
+    machine geared to the axle."""
+
+    generator_ratio: float  # MG1 speed / ICE speed
+    traction_ratio: float  # MG2 speed / wheel speed (reduction and differential)
+    shaft_inertia_kg_m2: float  # gears on the ICE side, reflected to the ICE shaft
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,3 +210,4 @@ class VehicleParams:
     soc_init: float
     mg1: EmParams | None = None  # power split: the generator on the sun
     planetary: PlanetaryParams | None = None
+    series: SeriesParams | None = None

@@ -51,6 +51,7 @@ from realtime_worker.model.ice_lines import optimal_line
 from realtime_worker.model.maps import Table1D
 from realtime_worker.model.params import EmParams, PlanetaryParams, StrategyParams, VehicleParams
 from realtime_worker.model.planetary import SplitDynamics, torque_shares
+from realtime_worker.model.two_shaft import TwoShaftDynamics
 
 # Engineering choices of this strategy (not figures of a source):
 ICE_START_SPEED_RAD_S = 105.0  # ~1000 rpm: MG1 spins the carrier here to start the ICE
@@ -68,8 +69,10 @@ class PowerSplitEcu:
     __slots__ = ("s", "dyn", "mg1", "mg2", "line", "ice_p_max_w", "ring_share", "out",
                  "on_time_s", "off_time_s", "t_mg1_nm", "m_kin_kg")
 
-    def __init__(self, s: StrategyParams, dyn: SplitDynamics, mg1: EmParams, mg2: EmParams,
-                 vp: VehicleParams) -> None:
+    def __init__(self, s: StrategyParams, dyn: TwoShaftDynamics, mg1: EmParams, mg2: EmParams,
+                 vp: VehicleParams, ring_share: float) -> None:
+        """``ring_share``: the share of the ICE torque the gears carry to the wheels (the
+        power split's 1 / (1 + rho); 0 for a series hybrid)."""
         self.s = s
         self.dyn = dyn
         self.mg1 = mg1
@@ -77,7 +80,7 @@ class PowerSplitEcu:
         pts = optimal_line(vp.ice, 60)
         self.line = Table1D("optimal_line_speed", [p for p, _, _ in pts], [w for _, w, _ in pts])
         self.ice_p_max_w = pts[-1][0]
-        self.ring_share = torque_shares(_planetary(vp))[1]
+        self.ring_share = ring_share
         self.out = EcuOutput()
         self.on_time_s = 0.0
         self.off_time_s = math.inf
@@ -98,21 +101,10 @@ class PowerSplitEcu:
             self.off_time_s += dt_s
         moving = v_mps > MOVING_SPEED_MPS
         braking = f_brake_dem_n > 0.0
-        p_wheel = f_drive_dem_n * v_mps
-        p_chg = soc_control_power_w(s, effective_soc(s, bat.soc, v_mps, self.m_kin_kg,
-                                                     bat.p.energy_nom_j))
-        p_ice = p_wheel + p_chg
-        reasons = IceOnReason.NONE
-        if not braking and moving:
-            hyst = s.e_drive_hysteresis_w if o.ice_enable else 0.0
-            if p_ice > s.e_drive_power_max_w - hyst:
-                reasons |= IceOnReason.POWER
-            if v_mps > s.e_drive_speed_max_mps - (1.0 if o.ice_enable else 0.0):
-                reasons |= IceOnReason.SPEED
-            if bat.soc < s.soc_edrive_min:
-                reasons |= IceOnReason.SOC_LOW
-            if o.ice_enable and running and self.on_time_s < s.ice_min_on_s:
-                reasons |= IceOnReason.MIN_ON_TIME
+        soc_eff = effective_soc(s, bat.soc, v_mps, self.m_kin_kg, bat.p.energy_nom_j)
+        p_chg = soc_control_power_w(s, soc_eff)
+        p_ice, reasons = self.ice_request(v_mps, f_drive_dem_n, moving and not braking,
+                                          running, p_chg, soc_eff, bat)
         if reasons and not o.ice_enable and self.off_time_s < ICE_MIN_OFF_S:
             reasons = IceOnReason.NONE  # just stopped: stays off a moment (no toggling)
         ice_on = bool(reasons)
@@ -178,6 +170,28 @@ class PowerSplitEcu:
         o.t_demand_in_nm = f_drive_dem_n / d.k_mg2
         return o
 
+    def ice_request(self, v_mps: float, f_drive_dem_n: float, driving: bool, running: bool,
+                    p_chg: float, soc_eff: float, bat: Battery) -> tuple[float, IceOnReason]:
+        """(ICE power wanted [W], why the ICE is to run) of this step: load following,
+        the wheel power plus the SOC control's charging power, on while that is above the
+        electric-driving limit (with hysteresis), above the e-drive speed, at low SOC or
+        within its minimum on time; only while driving (not braking, not standing)."""
+        s = self.s
+        o = self.out
+        p_ice = f_drive_dem_n * v_mps + p_chg
+        reasons = IceOnReason.NONE
+        if driving:
+            hyst = s.e_drive_hysteresis_w if o.ice_enable else 0.0
+            if p_ice > s.e_drive_power_max_w - hyst:
+                reasons |= IceOnReason.POWER
+            if v_mps > s.e_drive_speed_max_mps - (1.0 if o.ice_enable else 0.0):
+                reasons |= IceOnReason.SPEED
+            if bat.soc < s.soc_edrive_min:
+                reasons |= IceOnReason.SOC_LOW
+            if o.ice_enable and running and self.on_time_s < s.ice_min_on_s:
+                reasons |= IceOnReason.MIN_ON_TIME
+        return p_ice, reasons
+
     def _within_mg1_speed(self, w_target: float, v_mps: float) -> float:
         """The carrier speed target within what MG1's speed limit allows at this road speed."""
         d = self.dyn
@@ -221,11 +235,13 @@ class PowerSplit:
                  "f_traction_n", "dyn", "mg1", "mg2", "ecu", "t_mg1_nm", "t_mg2_nm",
                  "w_sun", "w_sun_mean", "p_el1_w", "p_el2_w", "p_bus_w")
 
-    def __init__(self, vp: VehicleParams, ice: Ice, gearbox_oil: GearboxOilSetup | None
-                 ) -> None:
+    def __init__(self, vp: VehicleParams, ice: Ice, gearbox_oil: GearboxOilSetup | None,
+                 dyn: TwoShaftDynamics | None = None, ring_share: float | None = None) -> None:
+        """``dyn``, ``ring_share``: another two-shaft powertrain (model/series.py); None:
+        the planetary of ``vp``."""
         if vp.em is None or vp.mg1 is None or vp.battery is None or vp.strategy is None:
-            raise ValueError(f"vehicle {vp.name!r}: a power split needs em (MG2), mg1, "
-                             "battery and strategy")
+            raise ValueError(f"vehicle {vp.name!r}: a {vp.topology.value} powertrain needs "
+                             "em (MG2), mg1, battery and strategy")
         self.vp = vp
         self.ice = ice
         self.mg1: EmParams = vp.mg1
@@ -236,9 +252,12 @@ class PowerSplit:
         self.last_out: EcuOutput | None = None
         self.fuel_kg = 0.0
         self.f_traction_n = 0.0
-        self.dyn = SplitDynamics(_planetary(vp), vp.body.wheel_radius_m, vp.ice.inertia_kg_m2,
-                                 self.mg1.inertia_kg_m2, self.mg2.inertia_kg_m2)
-        self.ecu = PowerSplitEcu(vp.strategy, self.dyn, self.mg1, self.mg2, vp)
+        if dyn is None:
+            dyn = SplitDynamics(_planetary(vp), vp.body.wheel_radius_m, vp.ice.inertia_kg_m2,
+                                self.mg1.inertia_kg_m2, self.mg2.inertia_kg_m2)
+            ring_share = torque_shares(_planetary(vp))[1]
+        self.dyn = dyn
+        self.ecu = self.make_ecu(vp.strategy, vp, ring_share or 0.0)
         self.t_mg1_nm = 0.0
         self.t_mg2_nm = 0.0
         self.w_sun = 0.0
@@ -246,6 +265,10 @@ class PowerSplit:
         self.p_el1_w = 0.0
         self.p_el2_w = 0.0
         self.p_bus_w = 0.0
+
+    def make_ecu(self, s: StrategyParams, vp: VehicleParams, ring_share: float
+                 ) -> PowerSplitEcu:
+        return PowerSplitEcu(s, self.dyn, self.mg1, self.mg2, vp, ring_share)
 
     @property
     def gearbox(self) -> Gearbox | None:

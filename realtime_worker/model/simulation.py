@@ -47,6 +47,7 @@ from realtime_worker.model.p2 import ParallelP2
 from realtime_worker.model.params import DriverParams, StrategyParams, Topology, VehicleParams
 from realtime_worker.model.power_split import PowerSplit
 from realtime_worker.model.powertrain import Powertrain
+from realtime_worker.model.series import Series
 
 __all__ = ["CHANNELS", "CHANNEL_INDEX", "Channel", "POWERTRAINS", "Simulation", "state_names"]
 
@@ -56,6 +57,7 @@ POWERTRAINS: dict[Topology, Callable[[VehicleParams, Ice, GearboxOilSetup | None
     Topology.PARALLEL_P2: ParallelP2,
     Topology.CONVENTIONAL: Conventional,
     Topology.POWER_SPLIT: PowerSplit,
+    Topology.SERIES: Series,
 }
 
 

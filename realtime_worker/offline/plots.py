@@ -57,13 +57,20 @@ def fig7_trace(path: Path, rows: list[tuple[float, ...]], summary: dict[str, Any
 
 
 def fig5_operating_points(
-    path: Path, runs: list[tuple[VehicleParams, dict[str, Any], list[tuple[float, ...]]]]
+    path: Path, runs: list[tuple[VehicleParams, dict[str, Any], list[tuple[float, ...]]]],
+    title: str | None = None,
 ) -> None:
     """Paper Fig. 5: the ICE operating points (fuelled samples) of each run on its own ICE's
     BSFC map, with the full load and the optimal (lowest-BSFC) operating line; each panel
-    names the run's time-weighted mean BSFC."""
-    fig, axes = plt.subplots(1, len(runs), figsize=(6.0 * len(runs), 5.2), squeeze=False)
-    for ax, (vp, summary, rows) in zip(axes[0], runs, strict=True):
+    names the run's time-weighted mean BSFC and its excess over the line. Up to 3 panels in
+    a row, more in rows of 2."""
+    cols = len(runs) if len(runs) <= 3 else 2
+    nrows = -(-len(runs) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(6.0 * cols, 5.2 * nrows), squeeze=False)
+    flat = list(axes.flat)
+    for ax in flat[len(runs):]:
+        ax.set_visible(False)
+    for ax, (vp, summary, rows) in zip(flat, runs, strict=False):
         ice = vp.ice
         w_fl = np.linspace(ice.idle_speed_rad_s, ice.max_speed_rad_s, 120)
         t_fl = np.array([ice.full_load(w) for w in w_fl])
@@ -84,13 +91,20 @@ def fig5_operating_points(
                    label="operating points (100 Hz)")
         mean = summary.get("ice_bsfc_time_mean_g_kwh")
         shown = f"{mean:.0f} g/kWh" if mean is not None else "-"
-        ax.set_title(f"{vp.name} ({vp.topology.value})\nmean BSFC {shown}", fontsize=10)
+        excess = summary.get("ice_bsfc_excess_over_line_share")
+        if excess is not None:
+            shown += f", {excess:+.1%} over the line"
+        ax.set_title(f"{vp.name} ({vp.topology.value}): "
+                     f"{summary['fuel_l_per_100km']:.2f} l/100 km\nmean BSFC {shown}",
+                     fontsize=10)
         ax.set_xlabel("engine speed [rpm]")
         ax.set_ylabel("effective torque [N m]")
         ax.set_xlim(500, ice.max_speed_rad_s * RPM_PER_RAD_S * 1.02)
         ax.set_ylim(-20, float(t_fl.max()) * 1.08)
         ax.grid(alpha=0.3)
         ax.legend(loc="lower right", fontsize=8)
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from realtime_worker.contract.runspec import IceSource, RunSpec
+from realtime_worker.contract.runspec import IceSource, RunSpec, parse_spec
 from realtime_worker.io.cycle_files import resolve_cycle
 from realtime_worker.io.vehicle_files import (
     load_vehicle,
@@ -30,7 +30,7 @@ from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.results import RunSummary
-from realtime_worker.model.simulation import CHANNELS, Simulation, state_names
+from realtime_worker.model.simulation import CHANNEL_INDEX, CHANNELS, Simulation, state_names
 from realtime_worker.setup.build import IceChoice, RunFmu, build_simulation, ice_choice
 
 
@@ -264,4 +264,74 @@ def format_summary(s: dict[str, Any]) -> str:
     if c:
         lines.append(f"  vs {c['twin']}: {c['twin_fuel_l_per_100km']:.2f} l/100km -> saving "
                      f"{_fmt(c['fuel_saving_share_soc_corrected'], '.1%')} (SOC-corrected)")
+    return "\n".join(lines)
+
+
+# the paper's Fig. 5 set, one vehicle of each topology (compare's default)
+TOPOLOGY_SET = ("golf_tsi_conventional", "golf_gte_p2", "prius3_power_split",
+                "qashqai_epower_series")
+
+
+def compare(vehicles: list[str], cycle_name: str, out_dir: Path, dt_s: float = 0.001,
+            plots: bool = True, progress: bool = True) -> list[dict[str, Any]]:
+    """The ``compare`` command: each vehicle (library name or YAML path) on one cycle, their
+    ICE operating points in one Fig. 5 (``fig5_topologies.png``) and one table
+    (``compare.json``, ``compare.md``). Each vehicle runs with its own ICE choice."""
+    runs: list[tuple[VehicleParams, dict[str, Any], list[tuple[float, ...]]]] = []
+    for name in vehicles:
+        path = Path(name) if Path(name).is_file() else vehicle_path(name)
+        vp = load_vehicle(path)
+        cycle = resolve_cycle(cycle_name, None, None)
+        spec = parse_spec({"cycle": cycle_name, "vehicle": vp.name}, "compare")
+        out = run_cycle(vp, cycle, dt_s, 100.0, progress, vp.name,
+                        ice_choice(read_vehicle(path), spec, None))
+        runs.append((vp, out.summary, out.rows))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table = [comparison_row(vp, s, rows) for vp, s, rows in runs]
+    (out_dir / "compare.json").write_text(json.dumps(table, indent=2) + "\n")
+    (out_dir / "compare.md").write_text(format_comparison(table) + "\n")
+    if plots:
+        from realtime_worker.offline import plots as plot_mod
+
+        plot_mod.fig5_operating_points(out_dir / "fig5_topologies.png", runs,
+                                       title=f"ICE operating points on {cycle_name}")
+    return table
+
+
+def comparison_row(vp: VehicleParams, s: dict[str, Any], rows: list[tuple[float, ...]]
+                   ) -> dict[str, Any]:
+    """One vehicle's line of the comparison: fuel, charge balance, BSFC on and off the line,
+    and how freely its ICE speed moves at a given road speed (spread at 50 +- 2 km/h)."""
+    e = s["energy_j"]
+    iv, iw, io = (CHANNEL_INDEX[n] for n in ("speed_mps", "ice_speed_rad_s", "ice_on"))
+    w50 = [r[iw] for r in rows if r[io] > 0.5 and abs(r[iv] * 3.6 - 50.0) < 2.0]
+    return {
+        "vehicle": vp.name, "topology": vp.topology.value, "cycle": s["cycle"],
+        "fuel_l_per_100km": s["fuel_l_per_100km"],
+        "fuel_l_per_100km_soc_corrected": s["fuel_l_per_100km_soc_corrected"],
+        "battery_energy_change_share_of_fuel": (-e["battery_out"] / e["fuel"]
+                                                if e["fuel"] > 0 else None),
+        "ice_bsfc_time_mean_g_kwh": s.get("ice_bsfc_time_mean_g_kwh"),
+        "ice_bsfc_excess_over_line_share": s.get("ice_bsfc_excess_over_line_share"),
+        "ice_speed_spread_at_50kmh_rpm": ((max(w50) - min(w50)) * 60.0 / (2.0 * math.pi)
+                                          if len(w50) > 10 else None),
+        "trace_violation_share": s["trace_violation_share"],
+        "energy_balance_residual_share": s["energy_balance_residual_share"],
+    }
+
+
+def format_comparison(table: list[dict[str, Any]]) -> str:
+    head = ("| vehicle | topology | fuel l/100 km | SOC-corr. | battery / fuel energy | "
+            "mean BSFC g/kWh | BSFC over optimal line | ICE speed spread at 50 km/h |")
+    lines = [head, "|" + "---|" * 8]
+    for r in table:
+        spread = r["ice_speed_spread_at_50kmh_rpm"]
+        share = r["battery_energy_change_share_of_fuel"]
+        lines.append(
+            f"| {r['vehicle']} | {r['topology']} | {r['fuel_l_per_100km']:.2f} | "
+            f"{_fmt(r['fuel_l_per_100km_soc_corrected'], '.2f')} | "
+            f"{'n/a' if share is None else format(share, '+.2%')} | "
+            f"{_fmt(r['ice_bsfc_time_mean_g_kwh'], '.0f')} | "
+            f"{_fmt(r['ice_bsfc_excess_over_line_share'], '.1%')} | "
+            f"{'n/a' if spread is None else format(spread, '.0f') + ' rpm'} |")
     return "\n".join(lines)

@@ -17,6 +17,7 @@ from typing import Any
 from realtime_worker import contract as c
 from realtime_worker.contract import ParamType
 from realtime_worker.contract.ecu_params import ECU_PARAMS, EcuParam
+from realtime_worker.model.params import Topology
 from realtime_worker.model.simulation import CHANNELS, Channel, Simulation
 from realtime_worker.setup.param_store import Ack, ParamDef, ParamGroup, Value
 
@@ -92,7 +93,12 @@ _STRATEGY = (
     ("regen_speed_min_mps", "m/s", 0.0, 10.0, "below this speed friction brakes only, no regen"),
     ("cat_heating_ice_torque_max_nm", "N*m", 5.0, 250.0,
      "ICE torque limit while the catalyst heats up"),
+    ("genset_thermostat_power_w", "W", 0.0, 150e3,
+     "series hybrid: 0 = load following; above 0 = thermostat, the ICE runs at this power "
+     "while the effective SOC is below soc_load_increase_on .. _off"),
 )
+# strategy parameters that mean something in one topology only
+_STRATEGY_TOPOLOGY = {"genset_thermostat_power_w": Topology.SERIES}
 # field: (unit, description) of the driver model's PID gains on the speed error
 _DRIVER = {
     "kp_n_per_mps": ("N/(m/s)", "driver model: proportional gain on the speed error"),
@@ -110,6 +116,9 @@ def param_defs(sim: Simulation) -> list[ParamDef]:
     strategy = sim.strategy
     if strategy is not None:
         for name, unit, lo, hi, text in _STRATEGY:
+            only = _STRATEGY_TOPOLOGY.get(name)
+            if only is not None and sim.vp.topology is not only:
+                continue
             v = float(getattr(strategy, name))
             if math.isfinite(v) and lo <= v <= hi:
                 out.append(ParamDef(name=name, type=ParamType.FLOAT, unit=unit, lo=lo, hi=hi,

@@ -68,6 +68,7 @@ def test_sample_values_follow_the_declaration_by_name() -> None:
 def _sims(hev: VehicleParams, conv: VehicleParams) -> list[tuple[str, Simulation]]:
     cyc = load_cycle_csv(CYCLE, name="t")
     ps = load_vehicle(VEHICLES_DIR / "prius3_power_split.yaml")
+    se = load_vehicle(VEHICLES_DIR / "qashqai_epower_series.yaml")
     thermal, _ = build_simulation(hev, cyc, 0.001,
                                   ice_choice(None, RunSpec(cycle="nedc", ice_model="thermal")))
     return [
@@ -77,6 +78,8 @@ def _sims(hev: VehicleParams, conv: VehicleParams) -> list[tuple[str, Simulation
         ("p2 thermal", thermal),
         ("power split map", Simulation(ps, cyc, 0.001)),
         ("power split bench", Simulation(ps, cyc, 0.001, MeasuredIce(ps.ice))),
+        ("series map", Simulation(se, cyc, 0.001)),
+        ("series bench", Simulation(se, cyc, 0.001, MeasuredIce(se.ice))),
     ]
 
 
@@ -125,7 +128,8 @@ def test_every_declared_channel_is_produced_by_every_step(hev: VehicleParams,
         "conventional map": no_temps | no_mg1 | {"k0_state", "em_power_el_w",
                                                  "battery_power_w", "soc"},
         "p2 thermal": no_mg1,
-        "power split map": no_temps | no_gearbox, "power split bench": no_temps | no_gearbox}
+        "power split map": no_temps | no_gearbox, "power split bench": no_temps | no_gearbox,
+        "series map": no_temps | no_gearbox, "series bench": no_temps | no_gearbox}
 
 
 @pytest.mark.parametrize("name", ["soc", "em_power_el_w", "battery_power_w"])

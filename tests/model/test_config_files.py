@@ -58,7 +58,8 @@ def test_default_vehicles_load() -> None:
         ({"strategy__soc_load_increase_off": 0.509}, "must be below soc_target"),
         ({"battery__soc_min": 0.9, "battery__soc_max": 0.5}, "soc_min"),
         ({"ice__maps": "maps/does_not_exist"}, "not a directory"),
-        ({"topology": "series"}, "topology"),
+        ({"topology": "series"}, "topology series needs sections: mg1, series"),
+        ({"topology": "hydrogen"}, "topology"),
     ],
 )
 def test_bad_vehicle_files_are_refused_clearly(tmp_path: Path, changes: dict, message: str) -> None:

@@ -1,6 +1,7 @@
-"""The power split in the real worker on the virtual bench: a whole NEDC with the engine on
-the bench (the dyno follows the model's crank speed, now decoupled from the wheels; the model
-reads the measured torque over CAN), recorded at 1 kHz with the MG1 channels."""
+"""The power split and the series hybrid in the real worker on the virtual bench: a whole NEDC
+each with the engine on the bench (the dyno follows the model's crank speed, decoupled from
+the wheels in both; the model reads the measured torque over CAN), recorded at 1 kHz with the
+MG1 channels."""
 
 from __future__ import annotations
 
@@ -30,20 +31,24 @@ def long_rig(tmp_path: Path) -> Iterator[Rig]:
 
 pytestmark = pytest.mark.timeout(600)
 DONE = (c.RunState.FINISHED, c.RunState.ABORTED, c.RunState.FAULT)
-VEHICLE = "prius3_power_split"
 
 
-def test_power_split_runs_a_whole_nedc_with_the_engine_on_the_bench(long_rig: Rig) -> None:
+@pytest.mark.parametrize(("vehicle", "topology", "fuel_lo", "fuel_hi"), [
+    ("prius3_power_split", "power_split", 3.0, 4.5),
+    ("qashqai_epower_series", "series", 4.5, 7.0),
+])
+def test_coupled_topology_runs_a_whole_nedc_with_the_engine_on_the_bench(
+        long_rig: Rig, vehicle: str, topology: str, fuel_lo: float, fuel_hi: float) -> None:
     """(The simulated ICE takes the same model path as the offline runs of tests/model.)"""
     rig = long_rig
-    run_id = rig.start_run("nedc", vehicle=VEHICLE, ice_source="bench", pace="offline")
+    run_id = rig.start_run("nedc", vehicle=vehicle, ice_source="bench", pace="offline")
     st = rig.wait_state(run_id, *DONE, timeout_s=540)
     assert st.state is c.RunState.FINISHED, st
     run_dir = rig.data_dir / "runs" / run_id
     res = json.loads((run_dir / "run.json").read_text())["results"]
-    assert res["topology"] == "power_split" and res["completion_pct"] == 100.0
+    assert res["topology"] == topology and res["completion_pct"] == 100.0
     assert res["trace_violation_share"] == 0.0
-    assert 3.0 < res["fuel_l_per_100km"] < 4.5, res["fuel_l_per_100km"]
+    assert fuel_lo < res["fuel_l_per_100km"] < fuel_hi, res["fuel_l_per_100km"]
     with MDF(run_dir / "recording.mf4") as mdf:
         w_ice = mdf.get("ice_speed_rad_s").samples
         v = mdf.get("speed_mps").samples
