@@ -173,7 +173,8 @@ def main(argv: list[str] | None = None) -> int:
         "compare", help="several vehicles on one cycle: one Fig. 5 of their ICE operating "
         "points and one table (fuel, charge balance, BSFC)",
         epilog="--vehicles also takes YAML file paths")
-    cmp_.add_argument("--cycle", required=True, help="a library or uploaded cycle by name")
+    cmp_.add_argument("--cycle", required=True, help="a library or uploaded cycle by name; "
+                      "name@start:end (s) drives that slice of it")
     cmp_.add_argument("--vehicles", nargs="+", default=list(TOPOLOGY_SET),
                       help="vehicles of configs/vehicles/ (default: one per topology, "
                       + ", ".join(TOPOLOGY_SET) + ")")

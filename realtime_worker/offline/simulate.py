@@ -281,8 +281,8 @@ def compare(vehicles: list[str], cycle_name: str, out_dir: Path, dt_s: float = 0
     for name in vehicles:
         path = Path(name) if Path(name).is_file() else vehicle_path(name)
         vp = load_vehicle(path)
-        cycle = resolve_cycle(cycle_name, None, None)
         spec = parse_spec({"cycle": cycle_name, "vehicle": vp.name}, "compare")
+        cycle = resolve_cycle(spec.cycle_name, spec.cycle_slice, None)
         out = run_cycle(vp, cycle, dt_s, 100.0, progress, vp.name,
                         ice_choice(read_vehicle(path), spec, None))
         runs.append((vp, out.summary, out.rows))

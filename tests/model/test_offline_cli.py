@@ -120,3 +120,31 @@ def test_simulate_runs_a_spec_from_flags_and_names_the_flag_in_errors(tmp_path: 
         r = _run("--cycle", "nedc@0:5", "--out", str(tmp_path / "bad"), "--quiet", *args)
         assert r.returncode == 2 and text in r.stderr, (args, r.stderr)
         assert "Traceback" not in r.stderr and not (tmp_path / "bad").exists()
+
+
+def test_compare_writes_one_fig5_of_every_topology_and_a_table(tmp_path: Path) -> None:
+    """``compare``: the four topologies on one cycle slice (the first ECE cycle and the
+    start of the second, 0-250 s), one PNG with a panel per vehicle (2 x 2) and one table;
+    a vehicle it does not know is refused by name, without a traceback."""
+    from PIL import Image
+
+    out = tmp_path / "cmp"
+    r = subprocess.run([sys.executable, "-m", "realtime_worker", "compare", "--cycle",
+                        "nedc@0:250", "--out", str(out), "--quiet"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    table = json.loads((out / "compare.json").read_text())
+    assert [row["topology"] for row in table] == ["conventional", "parallel_p2",
+                                                  "power_split", "series"]
+    for row in table:
+        assert row["trace_violation_share"] == 0.0, row
+        assert abs(row["energy_balance_residual_share"]) < 1e-6, row
+    md = (out / "compare.md").read_text()
+    rows = [line for line in md.splitlines() if line.startswith("| ")]
+    assert len(rows) == 5 and "qashqai_epower_series" in rows[4]  # header + 4 vehicles
+    w, h = Image.open(out / "fig5_topologies.png").size
+    assert w == pytest.approx(12 * 90, abs=40) and h == pytest.approx(2 * 5.2 * 90, abs=40)
+    r = subprocess.run([sys.executable, "-m", "realtime_worker", "compare", "--cycle", "nedc",
+                        "--vehicles", "no_such_car", "--out", str(out), "--quiet"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 2 and "no_such_car" in r.stderr and "Traceback" not in r.stderr
