@@ -66,12 +66,16 @@ VIEWS: tuple[tuple[str, str, tuple[Plotted, ...]], ...] = (
         Plotted("speed_target_mps", "/speed/target", "target", 3.6),
         Plotted("speed_mps", "/speed/actual", "actual", 3.6))),
     ("/soc", "SOC (%)", (Plotted("soc", "/soc/soc", "SOC", 100.0),)),
+    # the power split's and series' generator MG1 as well (NaN, so no line, elsewhere; their
+    # traction machine MG2 is the "EM")
     ("/torque", "ICE / EM torque (N·m)", (
         Plotted("ice_torque_nm", "/torque/ice", "ICE"),
-        Plotted("em_torque_nm", "/torque/em", "EM"))),
+        Plotted("em_torque_nm", "/torque/em", "EM"),
+        Plotted("mg1_torque_nm", "/torque/mg1", "MG1"))),
     ("/rpm", "ICE / EM speed (rpm)", (
         Plotted("ice_speed_rad_s", "/rpm/ice", "ICE", RPM_PER_RAD_S),
-        Plotted("em_speed_rad_s", "/rpm/em", "EM", RPM_PER_RAD_S))),
+        Plotted("em_speed_rad_s", "/rpm/em", "EM", RPM_PER_RAD_S),
+        Plotted("mg1_speed_rad_s", "/rpm/mg1", "MG1", RPM_PER_RAD_S))),
     ("/gear", "Gear", (Plotted("gear", "/gear/gear", "gear"),)),
     ("/battery_power", "Battery power (kW)", (
         Plotted("battery_power_w", "/battery_power/power", "battery", 1e-3),)),

@@ -82,9 +82,14 @@ def _col(rows: list[tuple[float, ...]], name: str) -> np.ndarray:
 @pytest.mark.parametrize("cycle", ["nedc", "wltc_class3b"])
 def test_power_split_drives_the_cycle_charge_balanced(runs, prius: VehicleParams,
                                                       cycle: str) -> None:
-    """Trace 100 % within +-2 km/h / +-1 s, energy residual <= 1e-6 of the fuel energy and
-    |battery energy change| <= 1 % of it, without SOC correction."""
+    """Trace 100 % within +-2 km/h / +-1 s, energy residual <= 1e-6 of the fuel energy,
+    |battery energy change| <= 1 % of it without SOC correction, and less fuel than the
+    conventional twin of the same body and ICE (prius3_conventional.yaml)."""
+    twin = runs(load_vehicle(VEHICLES_DIR / "prius3_conventional.yaml"), cycle).summary
+    assert twin["trace_violation_share"] == 0.0
     s = runs(prius, cycle).summary
+    assert s["fuel_l_per_100km"] < twin["fuel_l_per_100km"], (s["fuel_l_per_100km"],
+                                                              twin["fuel_l_per_100km"])
     assert s["completion_pct"] == 100.0
     assert s["trace_violation_share"] == 0.0
     e = s["energy_j"]
