@@ -301,10 +301,16 @@ def compare(vehicles: list[str], cycle_name: str, out_dir: Path, dt_s: float = 0
 def comparison_row(vp: VehicleParams, s: dict[str, Any], rows: list[tuple[float, ...]]
                    ) -> dict[str, Any]:
     """One vehicle's line of the comparison: fuel, charge balance, BSFC on and off the line,
-    and how freely its ICE speed moves at a given road speed (spread at 50 +- 2 km/h)."""
+    and how freely its ICE speed moves at a given road speed: the spread of the running ICE's
+    speed at 50 +- 2 km/h in the gear it is most often in there (a gearbox ties the speed to
+    the road within a gear; a planetary or a genset does not: their "gear" is always 0)."""
     e = s["energy_j"]
-    iv, iw, io = (CHANNEL_INDEX[n] for n in ("speed_mps", "ice_speed_rad_s", "ice_on"))
-    w50 = [r[iw] for r in rows if r[io] > 0.5 and abs(r[iv] * 3.6 - 50.0) < 2.0]
+    iv, iw, io, ig = (CHANNEL_INDEX[n] for n in ("speed_mps", "ice_speed_rad_s", "ice_on",
+                                                 "gear"))
+    at50 = [(r[ig], r[iw]) for r in rows if r[io] > 0.5 and abs(r[iv] * 3.6 - 50.0) < 2.0]
+    gears = [g for g, _ in at50]
+    top = max(set(gears), key=gears.count) if gears else 0.0
+    w50 = [w for g, w in at50 if g == top]
     return {
         "vehicle": vp.name, "topology": vp.topology.value, "cycle": s["cycle"],
         "fuel_l_per_100km": s["fuel_l_per_100km"],
@@ -313,8 +319,8 @@ def comparison_row(vp: VehicleParams, s: dict[str, Any], rows: list[tuple[float,
                                                 if e["fuel"] > 0 else None),
         "ice_bsfc_time_mean_g_kwh": s.get("ice_bsfc_time_mean_g_kwh"),
         "ice_bsfc_excess_over_line_share": s.get("ice_bsfc_excess_over_line_share"),
-        "ice_speed_spread_at_50kmh_rpm": ((max(w50) - min(w50)) * 60.0 / (2.0 * math.pi)
-                                          if len(w50) > 10 else None),
+        "ice_speed_spread_at_50kmh_one_gear_rpm": (
+            (max(w50) - min(w50)) * 60.0 / (2.0 * math.pi) if len(w50) > 10 else None),
         "trace_violation_share": s["trace_violation_share"],
         "energy_balance_residual_share": s["energy_balance_residual_share"],
     }
@@ -322,10 +328,10 @@ def comparison_row(vp: VehicleParams, s: dict[str, Any], rows: list[tuple[float,
 
 def format_comparison(table: list[dict[str, Any]]) -> str:
     head = ("| vehicle | topology | fuel l/100 km | SOC-corr. | battery / fuel energy | "
-            "mean BSFC g/kWh | BSFC over optimal line | ICE speed spread at 50 km/h |")
+            "mean BSFC g/kWh | BSFC over optimal line | ICE speed spread at 50 km/h, one gear |")
     lines = [head, "|" + "---|" * 8]
     for r in table:
-        spread = r["ice_speed_spread_at_50kmh_rpm"]
+        spread = r["ice_speed_spread_at_50kmh_one_gear_rpm"]
         share = r["battery_energy_change_share_of_fuel"]
         lines.append(
             f"| {r['vehicle']} | {r['topology']} | {r['fuel_l_per_100km']:.2f} | "
