@@ -79,7 +79,7 @@ def test_series_drives_the_cycle_charge_balanced_below_its_twin(
 
 def test_series_wltc_against_the_published_figure(runs, series: VehicleParams) -> None:
     """WLTC class 3b (the WLTP cycle) against Nissan's 5.3 l/100 km: the model is within
-    +25 % / -10 %. It is above: its ICE map is the 1.4 TSI's scaled (best ~235 g/kWh), the
+    +25 % / -10 %. It is above: its ICE map is the 1.4 TSI's scaled (best 236 g/kWh), the
     real engine claims ~40 % peak efficiency (~210 g/kWh); mass and drag are estimates."""
     s = runs(series, "wltc_class3b").summary
     ratio = s["fuel_l_per_100km"] / PUBLISHED_WLTP_L_100KM
