@@ -263,6 +263,9 @@ class AuditOut(BaseModel):
 
 class VehicleOut(BaseModel):
     name: str
+    topology: str | None = None  # None: the file does not validate (``error`` says why)
+    description: str = ""
+    error: str | None = None
 
 
 class CycleOut(BaseModel):

@@ -100,8 +100,14 @@ class Backend:
              "--speed", str(speed), "--max-s", str(max_s),
              *(["--identity", str(identity)] if identity else [])], env=env, cwd=REPO)
         self.procs.append(proc)
-        wait_for(lambda: self.bench(bench).get("alive"), 15.0, f"bench {bench} alive")
+        wait_for(lambda: self.up(bench), 15.0, f"bench {bench} alive with a status")
         return proc
+
+    def up(self, bench: str) -> bool:
+        """Alive and its first status in: the liveliness token comes before the first status
+        (a bench is listed alive with an empty status for that moment)."""
+        b = self.bench(bench)
+        return bool(b.get("alive") and (b.get("status") or {}).get("state"))
 
     def worker_data_dir(self, bench: str) -> Path:
         """A worker's own data dir, apart from the backend's: its runs reach the backend
@@ -139,7 +145,7 @@ class Backend:
                 stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONPATH": str(REPO)})
         self.procs.append(proc)
         try:
-            wait_for(lambda: self.bench(REAL_BENCH).get("alive"), up_s, "real worker alive")
+            wait_for(lambda: self.up(REAL_BENCH), up_s, "real worker alive with a status")
         except AssertionError:
             raise AssertionError("real worker did not come up:\n"
                                  + self.worker_log.read_text(errors="replace")) from None

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import pytest
 
+from pathlib import Path
+
 from tests.backend.conftest import Backend
-from tests.helpers import wait_for
+from tests.helpers import free_port, wait_for
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -116,8 +118,12 @@ def test_unknown_bench_and_cycle(backend: Backend) -> None:
     r = c.post("/api/benches/b1/runs", headers=backend.operator,
                json={"cycle": "nedc", "vehicle": "../../etc/passwd"})
     assert r.status_code == 422 and ["body", "vehicle"] in [e["loc"] for e in r.json()["detail"]]
-    names = [v["name"] for v in c.get("/api/vehicles", headers=backend.viewer).json()]
-    assert "golf_gte_p2" in names
+    listed = {v["name"]: v for v in c.get("/api/vehicles", headers=backend.viewer).json()}
+    assert {n: listed[n]["topology"] for n in ("golf_gte_p2", "golf_tsi_conventional",
+                                               "prius3_power_split", "qashqai_epower_series")
+            } == {"golf_gte_p2": "parallel_p2", "golf_tsi_conventional": "conventional",
+                  "prius3_power_split": "power_split", "qashqai_epower_series": "series"}
+    assert all(v["error"] is None and v["description"] for v in listed.values()), listed
     r = c.post("/api/benches/B%20AD/runs", headers=backend.operator, json={"cycle": "nedc"})
     assert r.status_code == 400 and "invalid bench name" in r.text
     assert c.get("/api/benches/nowhere/params", headers=backend.viewer).status_code == 404
@@ -187,3 +193,30 @@ def test_body_limit(backend: Backend) -> None:
     r = backend.client.post("/api/auth/login", content=b"x" * 300_000,
                             headers={"content-type": "application/json"})
     assert r.status_code == 413
+
+
+def test_a_vehicle_file_that_does_not_validate_is_listed_with_the_reason(tmp_path: Path) -> None:
+    """The vehicle list reads every file: a broken one is listed (so the operator sees it is
+    there) with the validation message, not left out and not a 500."""
+    import shutil
+
+    from fastapi.testclient import TestClient
+
+    from backend.app import create_app
+    from tests.backend.conftest import REPO, make_settings
+
+    vdir = tmp_path / "vehicles"
+    vdir.mkdir()
+    shutil.copy(REPO / "configs" / "vehicles" / "golf_tsi_conventional.yaml", vdir)
+    (vdir / "broken.yaml").write_text("name: broken\ntopology: hovercraft\n")
+    port = free_port()
+    settings = make_settings(tmp_path, port, vehicles_dir=vdir)
+    with TestClient(create_app(settings)) as client:
+        b = Backend(client, settings, port)
+        r = client.get("/api/vehicles", headers=b.viewer)
+    assert r.status_code == 200, r.text
+    listed = r.json()
+    assert [v["name"] for v in listed] == ["broken", "golf_tsi_conventional"]
+    assert listed[0]["topology"] is None and "topology" in listed[0]["error"]
+    assert str(tmp_path) not in listed[0]["error"]  # no server path in the message
+    assert listed[1]["topology"] == "conventional" and listed[1]["error"] is None

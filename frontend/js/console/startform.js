@@ -27,7 +27,13 @@ function optionsFor(prop, kind, lists) {
     return [group("Built-in", lists.cycles.filter((c) => c.source === "builtin")),
       group("Uploaded", lists.cycles.filter((c) => c.source !== "builtin"))];
   }
-  if (prop["x-options"] === "vehicles") return lists.vehicles.map((v) => h("option", { value: v.name }, v.name));
+  if (prop["x-options"] === "vehicles") {
+    // "prius3_power_split · power split", its description as the tooltip; a file that does
+    // not validate is listed, disabled, with the reason
+    return lists.vehicles.map((v) => h("option", { value: v.name, disabled: !!v.error,
+      title: v.error || v.description || "" },
+      v.error ? `${v.name} · invalid file` : v.topology ? `${v.name} · ${v.topology.replace(/_/g, " ")}` : v.name));
+  }
   if (prop["x-options"] === "fmus") {  // GET /api/fmus: what an admin uploaded
     return [h("option", { value: "" }, prop["x-null"] || "vehicle default"),
       ...lists.fmus.map((f) => h("option", { value: f.sha256 }, `${f.name} (${f.sha256.slice(0, 12)})`))];
