@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import pytest
-
 from pathlib import Path
+
+import pytest
 
 from tests.backend.conftest import Backend
 from tests.helpers import free_port, wait_for
