@@ -105,11 +105,13 @@ class Sample:
     gearbox_oil_temp_k: float = channel(
         "K", 230.0, 420.0,
         "gearbox oil (thermal-ICE runs, model/gearbox_oil.py; NaN: warm gearbox assumed)")
-    # power split only (NaN in the other topologies): the generator MG1 on the sun
-    mg1_speed_rad_s: float = channel("rad/s", -1200.0, 1200.0, "MG1 rotor speed (power split)")
-    mg1_torque_nm: float = channel("N*m", -300.0, 300.0, "MG1 torque (power split)")
-    mg1_power_el_w: float = channel("W", -1e5, 1e5,
-                                    "MG1 electrical power (+ motoring; power split)")
+    # power split and series only (NaN in the other topologies): the generator MG1 (on the
+    # planetary's sun; on the series' genset shaft)
+    mg1_speed_rad_s: float = channel("rad/s", -1500.0, 1500.0,
+                                     "MG1 rotor speed (power split, series)")
+    mg1_torque_nm: float = channel("N*m", -300.0, 300.0, "MG1 torque (power split, series)")
+    mg1_power_el_w: float = channel("W", -1.5e5, 1.5e5,
+                                    "MG1 electrical power (+ motoring; power split, series)")
 
     def values(self) -> tuple[float, ...]:
         """The recorded row: every channel's value, in the order of ``CHANNELS``."""
