@@ -6,7 +6,9 @@ STAMP := $(VENV)/.installed
 
 .PHONY: run simulate test install ui-deps lint bench clean
 
-$(STAMP): pyproject.toml
+# The model is compiled with mypyc at install (setup.py): a changed model source installs
+# (compiles) again; a stale build is never run (realtime_worker/__init__.py).
+$(STAMP): pyproject.toml setup.py $(wildcard realtime_worker/model/*.py)
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'

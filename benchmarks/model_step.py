@@ -24,6 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from realtime_worker import model_build  # noqa: E402
 from realtime_worker.contract.runspec import RunSpec
 from realtime_worker.io.cycle_files import load_cycle  # noqa: E402
 from realtime_worker.io.vehicle_files import DEFAULT_VEHICLE, load_vehicle, read_vehicle  # noqa: E402
@@ -59,14 +60,45 @@ def rtf(cycle: str) -> tuple[float, float]:
     return wall, c.duration_s / wall
 
 
+def compare_builds(slice_s: float) -> None:
+    """Median and p99 step cost of both builds, 3 rounds alternating (the machine's load hits
+    both alike), best-of-3 medians and their ratio."""
+    import re
+    import subprocess
+
+    res: dict[str, list[tuple[float, float]]] = {"compiled": [], "python": []}
+    for _ in range(3):
+        for build in ("compiled", "python"):
+            env = {k: v for k, v in os.environ.items() if k != "HEVBENCH_PURE_PYTHON"}
+            if build == "python":
+                env["HEVBENCH_PURE_PYTHON"] = "1"
+            out = subprocess.run([sys.executable, __file__, "--quick", "--slice-s",
+                                  str(slice_s)], env=env, capture_output=True, text=True,
+                                 check=True).stdout
+            m = re.search(r"median ([\d.]+) us, p99 ([\d.]+) us", out)
+            assert m is not None and f"{build} model" in out, out
+            res[build].append((float(m.group(1)), float(m.group(2))))
+            print(f"{build:8s} median {m.group(1)} us, p99 {m.group(2)} us")
+    c = min(res["compiled"])
+    p = min(res["python"])
+    print(f"best-of-3: compiled median {c[0]:.1f} us (p99 {c[1]:.1f}), python {p[0]:.1f} us "
+          f"(p99 {p[1]:.1f}): {p[0] / c[0]:.1f}x faster compiled")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--slice-s", type=float, default=300.0)
     ap.add_argument("--ice", choices=("map", "thermal", "compare"), default="map")
+    ap.add_argument("--builds", action="store_true",
+                    help="step cost of the compiled and the pure-Python model, alternating "
+                    "in subprocesses, and their ratio")
     a = ap.parse_args()
-    print(f"load average: {os.getloadavg()}")
+    print(f"load average: {os.getloadavg()}; {model_build()} model")
+    if a.builds:
+        compare_builds(a.slice_s)
+        return
     if a.ice == "compare":
         res: dict[str, list[float]] = {"map": [], "thermal": []}
         for _ in range(3):  # alternate, so the machine's load hits both alike

@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from enum import Enum
+from typing import Any
 
 from realtime_worker.model.clutch import ClutchState
 from realtime_worker.model.gearbox import ShiftPhase
@@ -39,8 +40,9 @@ def state_names(states: type[Enum]) -> tuple[tuple[int, str], ...]:
 
 
 def channel(unit: str, lo: float, hi: float, description: str,
-            value_texts: tuple[tuple[int, str], ...] = ()) -> float:
-    """A :class:`Sample` field with its channel declaration (default value 0.0)."""
+            value_texts: tuple[tuple[int, str], ...] = ()) -> Any:
+    """A :class:`Sample` field with its channel declaration (default value 0.0). Typed Any,
+    as ``dataclasses.field`` is: the compiled module checks declared return types."""
     return field(default=0.0, metadata={"unit": unit, "lo": lo, "hi": hi,
                                         "description": description,
                                         "value_texts": value_texts})

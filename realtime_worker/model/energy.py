@@ -46,8 +46,13 @@ class Energy:
     ice_friction_extra: float
 
     def __init__(self) -> None:
-        for k in self.__slots__:
-            setattr(self, k, 0.0)
+        # each term by name (a class compiled by mypyc has no __slots__ to iterate)
+        self.fuel = self.ice_work = self.em_work = self.em_el = 0.0
+        self.battery_loss = self.aux = self.gearbox_loss = self.clutch_loss = 0.0
+        self.brake = self.roll = self.air = self.grade = 0.0
+        self.ke_start = self.ke_end = self.bat_start = self.bat_end = 0.0
+        self.wheel_pos = self.wheel_neg = self._wheel_bin = 0.0
+        self.ice_friction_extra = 0.0
         self._bin_end_s = 1.0
 
     def ice_loss(self) -> float:

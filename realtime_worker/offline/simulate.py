@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from realtime_worker import model_build
 from realtime_worker.contract.runspec import IceSource, RunSpec, parse_spec
 from realtime_worker.io.cycle_files import resolve_cycle
 from realtime_worker.io.vehicle_files import (
@@ -104,7 +105,9 @@ def _run(sim: Simulation, cycle: Cycle, dt_s: float, output_rate_hz: float, prog
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    return RunOutput(acc.finish(sim, wall), rows)
+    summary = acc.finish(sim, wall)
+    summary["model_build"] = model_build()  # compiled (mypyc) or the Python source
+    return RunOutput(summary, rows)
 
 
 def apply_params(sim: Simulation, values: Mapping[str, Any], known_only: bool = False) -> None:
@@ -237,7 +240,8 @@ def format_summary(s: dict[str, Any]) -> str:
                  f"{s['speed_error_rms_kmh']:.3f} km/h, outside +-2 km/h/+-1 s "
                  f"{s['trace_violation_share']:.2%}")
     lines.append(f"  energy balance residual {s['energy_balance_residual_share']:.2e} of fuel "
-                 f"energy; {s['realtime_factor']:.1f}x real time")
+                 f"energy; {s['realtime_factor']:.1f}x real time "
+                 f"({s.get('model_build', 'python')} model)")
     if s.get("coolant_temp_end_c") is not None:
         lines.append(f"  thermal ICE: coolant {s['coolant_temp_end_c']:.1f} degC, oil "
                      f"{s['oil_temp_end_c']:.1f} degC at the end; friction "

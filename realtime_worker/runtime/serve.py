@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from realtime_worker import model_build
 from realtime_worker.io.zenoh_config import require_authenticated
 from realtime_worker.runtime.bench_config import BenchConfigError, load_bench_config
 
@@ -84,8 +85,8 @@ def main(args: argparse.Namespace) -> int:
         worker.request_shutdown("start failed")
         worker.join(1.0)  # releases the CAN bus and zenoh session opened so far
         return 1
-    log.info("worker %s serving (zenoh connect %s, listen %s, data %s)", cfg.bench,
-             list(cfg.zenoh.connect), list(cfg.zenoh.listen), cfg.data_dir)
+    log.info("worker %s serving (zenoh connect %s, listen %s, data %s; %s model)", cfg.bench,
+             list(cfg.zenoh.connect), list(cfg.zenoh.listen), cfg.data_dir, model_build())
     print("READY", flush=True)
     deadline = time.monotonic() + args.max_s if args.max_s is not None else None
     died = False

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import fields
-from typing import Any
 
 import pytest
 
@@ -33,7 +32,8 @@ RECORDED = (
     "gearbox_oil_temp_k", "mg1_speed_rad_s", "mg1_torque_nm", "mg1_power_el_w",
 )
 CYCLE = "time_s,speed_kmh\n0,0\n8,50\n14,50\n20,0\n24,0\n"
-_UNSET: Any = object()  # no channel value can be this object
+# no channel takes this value (a float: the compiled Sample holds floats only)
+_UNSET = -1.234567e308
 
 
 def test_channels_keep_the_recorded_names_and_order() -> None:
@@ -89,7 +89,7 @@ def _fixed_channels(sim: Simulation) -> set[str]:
     for f in fields(Sample):
         setattr(probe, f.name, _UNSET)
     sim.powertrain.write_fixed(probe)
-    return {f.name for f in fields(Sample) if getattr(probe, f.name) is not _UNSET}
+    return {f.name for f in fields(Sample) if getattr(probe, f.name) != _UNSET}
 
 
 def test_every_declared_channel_is_produced_by_every_step(hev: VehicleParams,
@@ -110,7 +110,7 @@ def test_every_declared_channel_is_produced_by_every_step(hev: VehicleParams,
             n += 1
             if n % 997 == 0 or sim.finished:  # checking each step costs 40 isinstance calls
                 missing = [c.name for c, v in zip(CHANNELS, sim.sample, strict=True)
-                           if v is _UNSET or type(v) is not float]
+                           if v == _UNSET or type(v) is not float]
                 assert not missing, (label, sim.t_s, missing)
         # and the whole run still closes its energy balance (fuel + battery = uses + losses;
         # the conventional car's clutch engagements at the stops leave ~2e-5 of the fuel)
