@@ -115,6 +115,21 @@ def _run_fmu(args: argparse.Namespace) -> RunFmu | None:
     return RunFmu(Path(args.fmu_path).resolve(), mapping_path=Path(args.fmu_mapping_path))
 
 
+def _study(args: argparse.Namespace) -> int:
+    from realtime_worker.offline.study import iter_errors, load_study, run_study
+
+    study = load_study(Path(args.file))
+    out = Path(args.out) if args.out else Path("data") / "studies" / study.name
+    rows = run_study(study, out, scheduler=args.scheduler, workers=args.workers,
+                     progress=not args.quiet)
+    errors = list(iter_errors(rows))
+    print(f"study {study.name}: {len(rows)} runs, {len(errors)} failed; results in {out}/ "
+          "(results.csv, results.json, study.png)")
+    for e in errors:
+        print(f"  {e}")
+    return 0
+
+
 def _compare(args: argparse.Namespace) -> int:
     from realtime_worker.offline.simulate import compare, format_comparison
 
@@ -183,6 +198,18 @@ def main(argv: list[str] | None = None) -> int:
     cmp_.add_argument("--no-plots", action="store_true")
     cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
     cmp_.set_defaults(func=_compare)
+    st = sub.add_parser("study", help="a design study: many offline runs on Dask distributed",
+                        epilog="the study file format: realtime_worker/offline/study.py, "
+                        "docs/studies.md")
+    st.add_argument("file", help="the study YAML (e.g. studies/p2_doh.yaml)")
+    st.add_argument("--out", default=None, help="output folder (default data/studies/<name>)")
+    st.add_argument("--scheduler", default=None,
+                    help="a running Dask scheduler (tls://host:8786); default: a LocalCluster "
+                    "on 127.0.0.1")
+    st.add_argument("--workers", type=int, default=2,
+                    help="LocalCluster worker processes (default 2)")
+    st.add_argument("--quiet", action="store_true", help="no progress bar")
+    st.set_defaults(func=_study)
     add_serve_parser(sub)
     add_credentials_parser(sub)
     args = ap.parse_args(argv)

@@ -1,0 +1,320 @@
+"""Design studies: many offline runs of one study file, on Dask distributed.
+
+A study file (YAML, validated: unknown keys and bad values are refused with their place)
+names a base vehicle, the cycles every point drives, the factors and the design:
+
+```yaml
+name: p2_doh
+vehicle: golf_gte_p2
+cycles: [nedc, wltc_class3b]
+dt_s: 0.001
+design: {kind: full_factorial}          # or {kind: latin_hypercube, samples: 20, seed: 1}
+factors:
+  - {path: hybridisation.doh, values: [0.1, 0.2, 0.3, 0.4, 0.5]}
+  - {path: body.mass_kg, range: [1550, 1700]}          # latin hypercube: a range
+  - {path: vehicle, values: [golf_gte_p2, prius3_power_split]}   # the vehicle itself
+  - {path: params.soc_target, values: [0.5, 0.55]}     # a live parameter (RunSpec params)
+```
+
+A factor's ``path`` is a key of the vehicle file (dotted: ``strategy.soc_target``,
+``hybridisation.doh``; a missing section is created), ``vehicle`` (another vehicle file by
+name) or ``params.<name>`` (a live parameter the run starts with). Every point runs every
+cycle (``run_point``, a plain function of plain data: it runs in any Dask worker process).
+A point that fails (a value its vehicle refuses) becomes a row with its error; the others
+run on. Rows are appended to ``results.csv`` as they arrive (an interrupted study keeps what
+it had); at the end ``results.json`` and ``study.png`` (each objective over the first
+factor, one line per cycle).
+
+Dask: a LocalCluster on 127.0.0.1 (``workers`` processes, one thread each, no dashboard) by
+default; ``--scheduler tls://host:8786`` (or tcp:// on one machine) uses a cluster started with
+``dask scheduler`` / ``dask worker`` (docs/studies.md, TLS for anything across machines).
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import itertools
+import json
+import math
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from realtime_worker.contract.runspec import parse_spec
+from realtime_worker.io import yaml_unique
+from realtime_worker.io.cycle_files import resolve_cycle
+from realtime_worker.io.vehicle_files import parse_vehicle, to_params, vehicle_path
+from realtime_worker.model.cycles import Cycle
+
+# the summary figures every row carries (besides the study's own objectives)
+ROW_KPIS = ("fuel_l_per_100km", "fuel_l_per_100km_soc_corrected", "co2_g_per_km", "soc_start",
+            "soc_end", "electric_energy_kwh", "ice_starts", "trace_violation_share",
+            "energy_balance_residual_share", "degree_of_hybridisation",
+            "ice_bsfc_time_mean_g_kwh", "wall_time_s", "realtime_factor", "model_build")
+
+
+class StudyError(ValueError):
+    """A study file that cannot run: names the file and the problem."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Factor(_Strict):
+    path: Annotated[str, Field(pattern=r"^(vehicle|params\.[a-z0-9_]+|[a-z0-9_]+(\.[a-z0-9_]+)+)$")]
+    values: list[float | str] | None = None  # levels (full factorial; sampled by LHS)
+    range: tuple[float, float] | None = None  # latin hypercube: continuous [low, high]
+
+    @model_validator(mode="after")
+    def _one_of(self) -> Factor:
+        if (self.values is None) == (self.range is None):
+            raise ValueError(f"factor {self.path}: give values or range, one of them")
+        if self.values is not None and not self.values:
+            raise ValueError(f"factor {self.path}: values is empty")
+        if self.range is not None and not self.range[0] < self.range[1]:
+            raise ValueError(f"factor {self.path}: range low must be below high")
+        return self
+
+
+class Design(_Strict):
+    kind: Literal["full_factorial", "latin_hypercube"] = "full_factorial"
+    samples: Annotated[int, Field(ge=1, le=100_000)] | None = None  # latin hypercube
+    seed: int = 0
+
+    @model_validator(mode="after")
+    def _samples(self) -> Design:
+        if self.kind == "latin_hypercube" and self.samples is None:
+            raise ValueError("design latin_hypercube needs samples")
+        return self
+
+
+class Study(_Strict):
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+    description: str = ""
+    vehicle: str = "golf_gte_p2"
+    cycles: Annotated[list[str], Field(min_length=1)]
+    dt_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.001
+    design: Design = Design()
+    factors: Annotated[list[Factor], Field(min_length=1)]
+    objectives: list[str] = ["fuel_l_per_100km_soc_corrected"]
+
+    @model_validator(mode="after")
+    def _design_fits(self) -> Study:
+        if self.design.kind == "full_factorial":
+            ranged = [f.path for f in self.factors if f.values is None]
+            if ranged:
+                raise ValueError(f"full_factorial needs levels (values) for: {', '.join(ranged)}")
+        names = [f.path for f in self.factors]
+        if len(set(names)) != len(names):
+            raise ValueError("a factor path appears twice")
+        return self
+
+
+def load_study(path: Path) -> Study:
+    try:
+        data = yaml_unique.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise StudyError(f"{path}: cannot read the study file: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise StudyError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise StudyError(f"{path}: expected a mapping at the top level")
+    try:
+        study = Study.model_validate(data)
+    except ValidationError as exc:
+        lines = [f"  {'.'.join(str(x) for x in e['loc']) or '(top level)'}: {e['msg']}"
+                 for e in exc.errors()]
+        raise StudyError(f"{path}: invalid study file:\n" + "\n".join(lines)) from None
+    for name in {study.vehicle} | {str(v) for f in study.factors if f.path == "vehicle"
+                                   for v in (f.values or [])}:
+        try:
+            vehicle_path(name)
+        except ValueError as exc:
+            raise StudyError(f"{path}: {exc}") from None
+    for c in study.cycles:
+        try:
+            _cycle(c)
+        except ValueError as exc:
+            raise StudyError(f"{path}: cycle {c!r}: {exc}") from None
+    return study
+
+
+def _cycle(text: str) -> Cycle:
+    """A library cycle by name, ``name@start:end`` a slice of it (as a RunSpec's cycle)."""
+    spec = parse_spec({"cycle": text}, "study cycle")
+    return resolve_cycle(spec.cycle_name, spec.cycle_slice, None)
+
+
+def points(study: Study) -> list[dict[str, Any]]:
+    """The design's factor settings, each {path: value}, in a fixed order."""
+    fs = study.factors
+    if study.design.kind == "full_factorial":
+        levels = [f.values or [] for f in fs]
+        return [dict(zip((f.path for f in fs), combo, strict=True))
+                for combo in itertools.product(*levels)]
+    from scipy.stats import qmc
+
+    n = study.design.samples or 1
+    unit = qmc.LatinHypercube(d=len(fs), seed=study.design.seed).random(n)
+    out = []
+    for row in unit:
+        p: dict[str, Any] = {}
+        for f, u in zip(fs, row, strict=True):
+            if f.range is not None:
+                p[f.path] = f.range[0] + float(u) * (f.range[1] - f.range[0])
+            else:
+                vals = f.values or []
+                p[f.path] = vals[min(int(u * len(vals)), len(vals) - 1)]
+        out.append(p)
+    return out
+
+
+def _set(data: dict[str, Any], dotted: str, value: Any) -> None:
+    keys = dotted.split(".")
+    node = data
+    for k in keys[:-1]:
+        nxt = node.get(k)
+        if nxt is None:
+            nxt = node[k] = {}
+        if not isinstance(nxt, dict):
+            raise ValueError(f"{dotted}: {k} is not a section of the vehicle file")
+        node = nxt
+    node[keys[-1]] = value
+
+
+def run_point(study_json: str, index: int, point: dict[str, Any]) -> list[dict[str, Any]]:
+    """One design point on every cycle of the study: one row each (KPIs, or ``error``).
+    Plain data in and out, so that it runs in any Dask worker."""
+    from realtime_worker.offline.simulate import run_cycle
+
+    study = Study.model_validate_json(study_json)
+    base = {f"factor.{k}": v for k, v in point.items()}
+    try:
+        name = str(point.get("vehicle", study.vehicle))
+        path = vehicle_path(name)
+        data = copy.deepcopy(yaml_unique.safe_load(path.read_text(encoding="utf-8")))
+        params = {}
+        for key, value in point.items():
+            if key == "vehicle":
+                continue
+            if key.startswith("params."):
+                params[key.removeprefix("params.")] = value
+            else:
+                _set(data, key, value)
+        vp = to_params(parse_vehicle(data, f"{name} with {point}"), f"{name} with {point}")
+    except (ValueError, OSError) as exc:
+        return [{"point": index, "cycle": c, **base, "error": str(exc)} for c in study.cycles]
+    rows = []
+    for c in study.cycles:
+        row: dict[str, Any] = {"point": index, "cycle": c, **base, "vehicle": vp.name}
+        try:
+            s = run_cycle(vp, _cycle(c), study.dt_s, 1.0, params=params or None).summary
+            for k in (*ROW_KPIS, *study.objectives):
+                row[k] = s.get(k)
+            row["error"] = None
+        except (ValueError, ArithmeticError) as exc:
+            row["error"] = f"{type(exc).__name__}: {exc}"
+        rows.append(row)
+    return rows
+
+
+def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers: int = 2,
+              progress: bool = True) -> list[dict[str, Any]]:
+    """Every point on Dask (a LocalCluster unless ``scheduler``); rows as they complete."""
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    pts = points(study)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    spec = study.model_dump_json()
+    (out_dir / "study.json").write_text(json.dumps({"study": study.model_dump(),
+                                                    "points": pts}, indent=2) + "\n")
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None)
+    client = Client(cluster if cluster is not None else scheduler)
+    rows: list[dict[str, Any]] = []
+    bar = None
+    if progress:
+        import sys
+
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(pts), unit="point", desc=study.name, file=sys.stderr)
+    t0 = time.perf_counter()
+    try:
+        futures = [client.submit(run_point, spec, i, p, pure=False) for i, p in enumerate(pts)]
+        with (out_dir / "results.csv").open("w", newline="") as fh:
+            writer: csv.DictWriter[str] | None = None
+            for fut in as_completed(futures):
+                new = fut.result()
+                rows.extend(new)
+                if writer is None:
+                    writer = csv.DictWriter(fh, fieldnames=_columns(study, new),
+                                            extrasaction="ignore")
+                    writer.writeheader()
+                writer.writerows(new)
+                fh.flush()
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    rows.sort(key=lambda r: (r["point"], study.cycles.index(r["cycle"])))
+    wall = time.perf_counter() - t0
+    (out_dir / "results.json").write_text(json.dumps(
+        {"rows": rows, "wall_time_s": wall, "points": len(pts)}, indent=2, default=_num) + "\n")
+    _plot(study, rows, out_dir / "study.png")
+    return rows
+
+
+def _columns(study: Study, sample: list[dict[str, Any]]) -> list[str]:
+    cols = ["point", "cycle", *(f"factor.{f.path}" for f in study.factors), "vehicle"]
+    cols += [k for k in (*ROW_KPIS, *study.objectives) if k not in cols]
+    return cols + ["error"]
+
+
+def _num(v: Any) -> Any:
+    return None if isinstance(v, float) and not math.isfinite(v) else str(v)
+
+
+def _plot(study: Study, rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    first = f"factor.{study.factors[0].path}"
+    fig, axes = plt.subplots(1, len(study.objectives), figsize=(6 * len(study.objectives), 4.5),
+                             squeeze=False)
+    for ax, obj in zip(axes[0], study.objectives, strict=True):
+        for c in study.cycles:
+            pts = sorted((r[first], r[obj]) for r in rows
+                         if r["cycle"] == c and r.get("error") is None
+                         and isinstance(r.get(obj), (int, float)))
+            if pts:
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-" if len(study.factors) == 1
+                        else "o", label=c, alpha=0.8)
+        ax.set_xlabel(study.factors[0].path)
+        ax.set_ylabel(obj)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle(f"study {study.name}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def iter_errors(rows: list[dict[str, Any]]) -> Iterator[str]:
+    for r in rows:
+        if r.get("error"):
+            yield f"point {r['point']} on {r['cycle']}: {r['error']}"

@@ -1,0 +1,98 @@
+"""Design studies (``python -m realtime_worker study``) on a real Dask LocalCluster: a full
+factorial and a latin hypercube on cycle slices, a point its vehicle refuses recorded with the
+reason while the others run, rows on disk as they arrive, and bad study files refused with
+their place."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from realtime_worker.offline.study import Study, StudyError, load_study, points, run_study
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _write(tmp: Path, text: str) -> Path:
+    p = tmp / "study.yaml"
+    p.write_text(text)
+    return p
+
+
+def test_full_factorial_on_a_local_cluster_records_a_refused_point(tmp_path: Path) -> None:
+    """DoH 0.2 / 0.4 and one value the vehicle file refuses (DoH must be below 1) x two
+    slices: 6 rows; the refused point's rows name the field, the others carry KPIs; the
+    results CSV holds every row."""
+    study = load_study(_write(tmp_path, """
+name: t_doh
+vehicle: golf_gte_p2
+cycles: [nedc@0:60, wltc_class3b@0:60]
+factors:
+  - {path: hybridisation.doh, values: [0.2, 0.4, 1.5]}
+objectives: [fuel_l_per_100km_soc_corrected, electric_energy_kwh]
+"""))
+    out = tmp_path / "out"
+    rows = run_study(study, out, workers=2, progress=False)
+    assert len(rows) == 6
+    bad = [r for r in rows if r["error"]]
+    assert {r["factor.hybridisation.doh"] for r in bad} == {1.5}
+    assert all("hybridisation.doh" in r["error"] for r in bad), bad
+    good = [r for r in rows if not r["error"]]
+    assert len(good) == 4
+    for r in good:
+        assert r["trace_violation_share"] == 0.0
+        assert abs(r["energy_balance_residual_share"]) < 1e-6
+        assert r["degree_of_hybridisation"] == pytest.approx(r["factor.hybridisation.doh"],
+                                                             abs=0.01)
+    with (out / "results.csv").open() as fh:
+        assert len(list(csv.DictReader(fh))) == 6
+    assert json.loads((out / "results.json").read_text())["points"] == 3
+    assert (out / "study.png").stat().st_size > 5000
+
+
+def test_latin_hypercube_covers_each_range_once_per_stratum() -> None:
+    """n samples: each factor's range split in n equal strata has one sample in each (the
+    defining property of a latin hypercube); categorical factors take each level."""
+    study = Study.model_validate({
+        "name": "lhs", "cycles": ["nedc"], "design": {"kind": "latin_hypercube",
+                                                      "samples": 10, "seed": 3},
+        "factors": [{"path": "body.mass_kg", "range": [1000.0, 2000.0]},
+                    {"path": "vehicle", "values": ["golf_gte_p2", "prius3_power_split"]}]})
+    pts = points(study)
+    assert len(pts) == 10
+    strata = sorted(int((p["body.mass_kg"] - 1000.0) / 100.0) for p in pts)
+    assert strata == list(range(10))
+    assert {p["vehicle"] for p in pts} == {"golf_gte_p2", "prius3_power_split"}
+    assert points(study) == pts  # the seed makes it repeatable
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("name: x\ncycles: [nedc]\nfactors: []\n", "factors"),
+    ("name: x\ncycles: [nedc]\nfactors:\n  - {path: body.mass_kg, range: [1500, 1400]}\n"
+     "design: {kind: latin_hypercube, samples: 4}\n", "range low must be below high"),
+    ("name: x\ncycles: [nedc]\nfactors:\n  - {path: body.mass_kg, range: [1400, 1500]}\n",
+     "full_factorial needs levels"),
+    ("name: x\ncycles: [atlantis]\nfactors:\n  - {path: body.mass_kg, values: [1400]}\n",
+     "atlantis"),
+    ("name: x\nvehicle: batmobile\ncycles: [nedc]\nfactors:\n  - {path: body.mass_kg, "
+     "values: [1400]}\n", "unknown vehicle 'batmobile'"),
+    ("name: x\ncycles: [nedc]\nfactorz: 1\n", "factorz"),
+    ("name: x\ncycles: [nedc\n", "not valid YAML"),
+])
+def test_bad_study_files_are_refused_with_the_place(tmp_path: Path, text: str,
+                                                    message: str) -> None:
+    with pytest.raises(StudyError) as err:
+        load_study(_write(tmp_path, text))
+    assert message in str(err.value) and "study.yaml" in str(err.value)
+
+
+def test_study_cli_refuses_a_bad_file_without_a_traceback(tmp_path: Path) -> None:
+    p = _write(tmp_path, "name: x\ncycles: [nedc]\nfactors: 3\n")
+    r = subprocess.run([sys.executable, "-m", "realtime_worker", "study", str(p), "--quiet"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "factors" in r.stderr and "Traceback" not in r.stderr
