@@ -307,7 +307,10 @@ def _plot(study: Study, rows: list[dict[str, Any]], path: Path) -> None:
         ax.set_xlabel(study.factors[0].path)
         ax.set_ylabel(obj)
         ax.grid(alpha=0.3)
-        ax.legend()
+        if ax.lines:
+            ax.legend()
+        else:
+            ax.text(0.5, 0.5, f"no {obj} in any run", ha="center", transform=ax.transAxes)
     fig.suptitle(f"study {study.name}")
     fig.tight_layout()
     fig.savefig(path, dpi=90)

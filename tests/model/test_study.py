@@ -96,3 +96,50 @@ def test_study_cli_refuses_a_bad_file_without_a_traceback(tmp_path: Path) -> Non
     r = subprocess.run([sys.executable, "-m", "realtime_worker", "study", str(p), "--quiet"],
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "factors" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_same_study_on_a_dask_scheduler_and_worker_of_their_own(tmp_path: Path) -> None:
+    """``--scheduler``: a ``dask scheduler`` and a ``dask worker`` started as processes (on
+    loopback, no dashboards), the study's rows come back from that worker."""
+    import time
+
+    from tests.helpers import free_port, wait_for
+
+    port = free_port()
+    bin_dir = Path(sys.executable).parent
+    sched = subprocess.Popen([str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1",
+                              "--port", str(port), "--no-dashboard"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = subprocess.Popen([str(bin_dir / "dask"), "worker", f"tcp://127.0.0.1:{port}",
+                               "--host", "127.0.0.1", "--nthreads", "1", "--nworkers", "1",
+                               "--no-dashboard", "--death-timeout", "60"], cwd=ROOT,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        from dask.distributed import Client
+
+        def one_worker() -> bool:
+            try:
+                with Client(f"tcp://127.0.0.1:{port}", timeout=5) as c:
+                    return len(c.scheduler_info()["workers"]) == 1
+            except OSError:
+                return False
+
+        wait_for(one_worker, 60.0, "the dask worker registered", poll_s=0.5)
+        study = Study.model_validate({
+            "name": "remote", "vehicle": "golf_gte_p2", "cycles": ["nedc@0:40"],
+            "factors": [{"path": "body.mass_kg", "values": [1550.0, 1700.0]}]})
+        t0 = time.monotonic()
+        rows = run_study(study, tmp_path / "out", scheduler=f"tcp://127.0.0.1:{port}",
+                         progress=False)
+        assert time.monotonic() - t0 < 120
+        assert [r["error"] for r in rows] == [None, None]
+        assert [r["factor.body.mass_kg"] for r in rows] == [1550.0, 1700.0]
+        assert all(r["trace_violation_share"] == 0.0 for r in rows), rows
+    finally:
+        for p in (worker, sched):
+            p.terminate()
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
