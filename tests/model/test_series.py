@@ -100,6 +100,15 @@ def test_series_ice_speed_is_free_and_on_the_optimal_line(runs, series: VehicleP
     assert w50.max() - w50.min() > 1000.0 * RAD_S_PER_RPM
     mg1 = _col(r, "mg1_speed_rad_s")
     assert np.allclose(mg1, 2.0 * w, atol=1e-6)
+    # both machines and the auxiliaries stay within the battery's power limits (the ECU
+    # serves MG1 first, then trims MG2), whatever the SOC
+    bat = series.battery
+    assert bat is not None
+    p_bus = _col(r, "battery_power_w")
+    soc = _col(r, "soc")
+    dis = np.array([bat.discharge_power_limit(x) for x in soc])
+    chg = np.array([bat.charge_power_limit(x) for x in soc])
+    assert (p_bus <= dis * 1.001 + 1.0).all() and (p_bus >= -chg * 1.001 - 1.0).all()
     assert np.abs(mg1).max() <= series.mg1.max_speed_rad_s + 1.0
     assert abs(out.summary["ice_bsfc_excess_over_line_share"]) < 0.01
 
