@@ -1,7 +1,7 @@
-"""The power split and the series hybrid in the real worker on the virtual bench: a whole NEDC
-each with the engine on the bench (the dyno follows the model's crank speed, decoupled from
-the wheels in both; the model reads the measured torque over CAN), recorded at 1 kHz with the
-MG1 channels."""
+"""Every topology in the real worker on the virtual bench: a whole NEDC each with the engine on
+the bench (the dyno follows the model's crank speed, decoupled from the wheels in the power
+split and the series; the model reads the measured torque over CAN), recorded at 1 kHz (with
+the MG1 channels where there is an MG1)."""
 
 from __future__ import annotations
 
@@ -34,6 +34,8 @@ DONE = (c.RunState.FINISHED, c.RunState.ABORTED, c.RunState.FAULT)
 
 
 @pytest.mark.parametrize(("vehicle", "topology", "fuel_lo", "fuel_hi"), [
+    ("golf_gte_p2", "parallel_p2", 3.8, 5.2),
+    ("golf_tsi_conventional", "conventional", 5.0, 6.6),
     ("prius3_power_split", "power_split", 3.0, 4.5),
     ("qashqai_epower_series", "series", 4.5, 7.0),
 ])
@@ -54,7 +56,10 @@ def test_coupled_topology_runs_a_whole_nedc_with_the_engine_on_the_bench(
         v = mdf.get("speed_mps").samples
         mg1 = mdf.get("mg1_speed_rad_s").samples
     assert len(w_ice) == 1_180_000
-    assert np.isfinite(mg1).all()
-    # the crank speed the dyno follows is the model's own, not tied to the wheels
-    on = w_ice > 50.0
-    assert on.any() and np.ptp(w_ice[on & (np.abs(v * 3.6 - 50.0) < 2.0)]) > 50.0
+    if topology in ("power_split", "series"):
+        assert np.isfinite(mg1).all()
+        # the crank speed the dyno follows is the model's own, not tied to the wheels
+        on = w_ice > 50.0
+        assert on.any() and np.ptp(w_ice[on & (np.abs(v * 3.6 - 50.0) < 2.0)]) > 50.0
+    else:
+        assert np.isnan(mg1).all()
