@@ -39,7 +39,7 @@ DONE = (c.RunState.FINISHED, c.RunState.ABORTED, c.RunState.FAULT)
     ("prius3_power_split", "power_split", 3.0, 4.5),
     ("qashqai_epower_series", "series", 4.5, 7.0),
 ])
-def test_coupled_topology_runs_a_whole_nedc_with_the_engine_on_the_bench(
+def test_every_topology_runs_a_whole_nedc_with_the_engine_on_the_bench(
         long_rig: Rig, vehicle: str, topology: str, fuel_lo: float, fuel_hi: float) -> None:
     """(The simulated ICE takes the same model path as the offline runs of tests/model.)"""
     rig = long_rig
