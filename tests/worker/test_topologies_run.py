@@ -1,9 +1,9 @@
 """The hybrid topologies in the real worker on the virtual bench: a whole NEDC each with the
-engine on the bench (the dyno follows the model's crank speed, decoupled from the wheels in the power
-split and the series; the model reads the measured torque over CAN), recorded at 1 kHz (with
-the MG1 channels where there is an MG1). Not the conventional twin: with the engine on the
-bench it does not start the bench engine (its model starts idling, the bench engine is off and
-the crank speed falls from idle at t = 0): an open defect."""
+engine on the bench (the dyno follows the model's crank speed, decoupled from the wheels in
+the power split and the series; the model reads the measured torque over CAN), recorded at
+1 kHz (with the MG1 channels where there is an MG1). Not the conventional twin: with the
+engine on the bench it does not start the bench engine (its model starts idling, the bench
+engine is off and the crank speed falls from idle at t = 0): an open defect."""
 
 from __future__ import annotations
 
