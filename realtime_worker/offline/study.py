@@ -21,9 +21,11 @@ A factor's ``path`` is a key of the vehicle file (dotted: ``strategy.soc_target`
 name) or ``params.<name>`` (a live parameter the run starts with). Every point runs every
 cycle (``run_point``, a plain function of plain data: it runs in any Dask worker process).
 A point that fails (a value its vehicle refuses) becomes a row with its error; the others
-run on. Rows are appended to ``results.csv`` as they arrive (an interrupted study keeps what
-it had); at the end ``results.json`` and ``study.png`` (each objective over the first
-factor, one line per cycle).
+run on. Rows are appended to ``results.csv`` as they arrive and each finished point is kept
+under ``points/<key>.json``, the key a hash of what its rows depend on (``point_key``): the
+same study run again resumes, running only the points it lacks (and those that failed). At
+the end ``results.parquet`` / ``results.json`` (factors, KPIs, wall time) and ``study.png``
+(each objective over the first factor, one line per cycle).
 
 Dask: a LocalCluster on 127.0.0.1 (``workers`` processes, one thread each, no dashboard) by
 default; ``--scheduler tls://host:8786`` (or tcp:// on one machine) uses a cluster started with
@@ -34,6 +36,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import hashlib
 import itertools
 import json
 import math
@@ -188,6 +191,37 @@ def _set(data: dict[str, Any], dotted: str, value: Any) -> None:
     node[keys[-1]] = value
 
 
+def _point_inputs(study: Study, point: dict[str, Any]) -> tuple[str, dict[str, Any],
+                                                                  dict[str, Any]]:
+    """(vehicle name, its file's data with the point's keys set, live parameters)."""
+    name = str(point.get("vehicle", study.vehicle))
+    path = vehicle_path(name)
+    data = copy.deepcopy(yaml_unique.safe_load(path.read_text(encoding="utf-8")))
+    params = {}
+    for key, value in point.items():
+        if key == "vehicle":
+            continue
+        if key.startswith("params."):
+            params[key.removeprefix("params.")] = value
+        else:
+            _set(data, key, value)
+    return name, data, params
+
+
+def point_key(study: Study, point: dict[str, Any]) -> str:
+    """What a point's rows depend on, hashed: the vehicle file's data with the point's values,
+    the live parameters, the cycles, dt and the objectives (a changed vehicle file or study is
+    another key; the maps and the code are not in it)."""
+    try:
+        name, data, params = _point_inputs(study, point)
+        what: Any = {"vehicle": name, "data": data, "params": params}
+    except (ValueError, OSError) as exc:
+        what = {"point": point, "error": str(exc)}
+    blob = json.dumps({"inputs": what, "cycles": study.cycles, "dt_s": study.dt_s,
+                       "objectives": study.objectives}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
 def run_point(study_json: str, index: int, point: dict[str, Any]) -> list[dict[str, Any]]:
     """One design point on every cycle of the study: one row each (KPIs, or ``error``).
     Plain data in and out, so that it runs in any Dask worker."""
@@ -196,17 +230,7 @@ def run_point(study_json: str, index: int, point: dict[str, Any]) -> list[dict[s
     study = Study.model_validate_json(study_json)
     base = {f"factor.{k}": v for k, v in point.items()}
     try:
-        name = str(point.get("vehicle", study.vehicle))
-        path = vehicle_path(name)
-        data = copy.deepcopy(yaml_unique.safe_load(path.read_text(encoding="utf-8")))
-        params = {}
-        for key, value in point.items():
-            if key == "vehicle":
-                continue
-            if key.startswith("params."):
-                params[key.removeprefix("params.")] = value
-            else:
-                _set(data, key, value)
+        name, data, params = _point_inputs(study, point)
         vp = to_params(parse_vehicle(data, f"{name} with {point}"), f"{name} with {point}")
     except (ValueError, OSError) as exc:
         return [{"point": index, "cycle": c, **base, "error": str(exc)} for c in study.cycles]
@@ -231,6 +255,16 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
 
     pts = points(study)
     out_dir.mkdir(parents=True, exist_ok=True)
+    cache = out_dir / "points"  # finished points by key: a study run again resumes
+    cache.mkdir(exist_ok=True)
+    keys = [point_key(study, p) for p in pts]
+    done: dict[int, list[dict[str, Any]]] = {}
+    for i, k in enumerate(keys):
+        f = cache / f"{k}.json"
+        if f.is_file():
+            cached = json.loads(f.read_text())
+            if not any(r.get("error") for r in cached):  # failed points run again
+                done[i] = [{**r, "point": i} for r in cached]
     spec = study.model_dump_json()
     (out_dir / "study.json").write_text(json.dumps({"study": study.model_dump(),
                                                     "points": pts}, indent=2) + "\n")
@@ -249,18 +283,23 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
         bar = tqdm(total=len(pts), unit="point", desc=study.name, file=sys.stderr)
     t0 = time.perf_counter()
     try:
-        futures = [client.submit(run_point, spec, i, p, pure=False) for i, p in enumerate(pts)]
+        futures = [client.submit(run_point, spec, i, p, pure=False)
+                   for i, p in enumerate(pts) if i not in done]
         with (out_dir / "results.csv").open("w", newline="") as fh:
-            writer: csv.DictWriter[str] | None = None
+            writer = csv.DictWriter(fh, fieldnames=_columns(study), extrasaction="ignore")
+            writer.writeheader()
+            for new in done.values():
+                rows.extend(new)
+                writer.writerows(new)
+            if bar is not None:
+                bar.update(len(done))
             for fut in as_completed(futures):
                 new = fut.result()
                 rows.extend(new)
-                if writer is None:
-                    writer = csv.DictWriter(fh, fieldnames=_columns(study, new),
-                                            extrasaction="ignore")
-                    writer.writeheader()
                 writer.writerows(new)
                 fh.flush()
+                i = new[0]["point"]
+                (cache / f"{keys[i]}.json").write_text(json.dumps(new, default=_num))
                 if bar is not None:
                     bar.update(1)
     finally:
@@ -272,14 +311,22 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
     rows.sort(key=lambda r: (r["point"], study.cycles.index(r["cycle"])))
     wall = time.perf_counter() - t0
     (out_dir / "results.json").write_text(json.dumps(
-        {"rows": rows, "wall_time_s": wall, "points": len(pts)}, indent=2, default=_num) + "\n")
+        {"rows": rows, "wall_time_s": wall, "points": len(pts), "resumed": len(done)},
+        indent=2, default=_num) + "\n")
+    import pandas as pd
+
+    frame = pd.DataFrame(rows, columns=_columns(study))
+    for col in frame.columns:  # a factor of numbers and names: text (parquet wants one type)
+        if frame[col].dtype == object and frame[col].map(type).nunique() > 1:
+            frame[col] = frame[col].map(lambda v: None if v is None else str(v))
+    frame.to_parquet(out_dir / "results.parquet", index=False)
     _plot(study, rows, out_dir / "study.png")
     return rows
 
 
-def _columns(study: Study, sample: list[dict[str, Any]]) -> list[str]:
+def _columns(study: Study) -> list[str]:
     cols = ["point", "cycle", *(f"factor.{f.path}" for f in study.factors), "vehicle"]
-    cols += [k for k in (*ROW_KPIS, *study.objectives) if k not in cols]
+    cols += [k for k in dict.fromkeys((*ROW_KPIS, *study.objectives)) if k not in cols]
     return cols + ["error"]
 
 

@@ -53,6 +53,30 @@ objectives: [fuel_l_per_100km_soc_corrected, electric_energy_kwh]
         assert len(list(csv.DictReader(fh))) == 6
     assert json.loads((out / "results.json").read_text())["points"] == 3
     assert (out / "study.png").stat().st_size > 5000
+    import pandas as pd
+
+    table = pd.read_parquet(out / "results.parquet")
+    assert len(table) == 6 and "factor.hybridisation.doh" in table.columns
+    # run again: the two finished points come from the cache (same rows), the refused one
+    # runs again (and is refused again)
+    again = run_study(study, out, workers=1, progress=False)
+    assert json.loads((out / "results.json").read_text())["resumed"] == 2
+    def key(r: dict[str, object]) -> tuple[object, ...]:
+        return (r["point"], r["cycle"], r.get("fuel_l_per_100km"), r["error"] is None)
+
+    assert [key(r) for r in again] == [key(r) for r in rows]
+
+
+def test_point_keys_follow_what_the_rows_depend_on() -> None:
+    from realtime_worker.offline.study import point_key
+
+    st = Study.model_validate({"name": "k", "cycles": ["nedc"],
+                               "factors": [{"path": "body.mass_kg", "values": [1500.0]}]})
+    a = point_key(st, {"body.mass_kg": 1500.0})
+    assert a == point_key(st, {"body.mass_kg": 1500.0})
+    assert a != point_key(st, {"body.mass_kg": 1501.0})
+    other = Study.model_validate({**st.model_dump(), "dt_s": 0.002})
+    assert a != point_key(other, {"body.mass_kg": 1500.0})
 
 
 def test_latin_hypercube_covers_each_range_once_per_stratum() -> None:
