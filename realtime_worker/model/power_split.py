@@ -176,9 +176,16 @@ class PowerSplitEcu:
         the wheel power plus the SOC control's charging power, on while that is above the
         electric-driving limit (with hysteresis), above the e-drive speed, at low SOC or
         within its minimum on time; only while driving (not braking, not standing)."""
+        p_ice = f_drive_dem_n * v_mps + p_chg
+        return p_ice, self.load_following_reasons(p_ice, v_mps, driving, running, bat)
+
+    def load_following_reasons(self, p_ice: float, v_mps: float, driving: bool, running: bool,
+                               bat: Battery) -> IceOnReason:
+        """Why a load-following ICE runs for the power ``p_ice``: above the electric-driving
+        limit (with hysteresis once on), above the e-drive speed, at low SOC or within its
+        minimum on time; only while driving."""
         s = self.s
         o = self.out
-        p_ice = f_drive_dem_n * v_mps + p_chg
         reasons = IceOnReason.NONE
         if driving:
             hyst = s.e_drive_hysteresis_w if o.ice_enable else 0.0
@@ -190,7 +197,7 @@ class PowerSplitEcu:
                 reasons |= IceOnReason.SOC_LOW
             if o.ice_enable and running and self.on_time_s < s.ice_min_on_s:
                 reasons |= IceOnReason.MIN_ON_TIME
-        return p_ice, reasons
+        return reasons
 
     def _within_mg1_speed(self, w_target: float, v_mps: float) -> float:
         """The carrier speed target within what MG1's speed limit allows at this road speed."""

@@ -64,10 +64,9 @@ class SeriesEcu(PowerSplitEcu):
             t2 = min(f_drive_dem_n / self.dyn.k_mg2, em_model.torque_limit_nm(self.mg2, w2))
             p_el = em_model.electrical_power_w(self.mg2, t2, w2)
         p_need = (max(p_el, 0.0) + bat.p.aux_power_w) / GENERATOR_EFFICIENCY
-        reasons = IceOnReason.NONE
-        min_on = o.ice_enable and running and self.on_time_s < s.ice_min_on_s
         if s.genset_thermostat_power_w > 0.0:
-            if min_on:
+            reasons = IceOnReason.NONE
+            if o.ice_enable and running and self.on_time_s < s.ice_min_on_s:
                 reasons |= IceOnReason.MIN_ON_TIME
             charge_below = s.soc_load_increase_off if o.ice_enable else s.soc_load_increase_on
             if soc_eff < charge_below:
@@ -77,17 +76,7 @@ class SeriesEcu(PowerSplitEcu):
                 reasons |= IceOnReason.POWER
             return max(s.genset_thermostat_power_w, p_need - battery_share), reasons
         p_ice = p_need + p_chg
-        if driving:
-            hyst = s.e_drive_hysteresis_w if o.ice_enable else 0.0
-            if p_ice > s.e_drive_power_max_w - hyst:
-                reasons |= IceOnReason.POWER
-            if v_mps > s.e_drive_speed_max_mps - (1.0 if o.ice_enable else 0.0):
-                reasons |= IceOnReason.SPEED
-            if bat.soc < s.soc_edrive_min:
-                reasons |= IceOnReason.SOC_LOW
-            if min_on:
-                reasons |= IceOnReason.MIN_ON_TIME
-        return p_ice, reasons
+        return p_ice, self.load_following_reasons(p_ice, v_mps, driving, running, bat)
 
 
 class Series(PowerSplit):
