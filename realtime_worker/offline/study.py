@@ -24,8 +24,8 @@ A point that fails (a value its vehicle refuses) becomes a row with its error; t
 run on. Rows are appended to ``results.csv`` as they arrive and each finished point is kept
 under ``points/<key>.json``, the key a hash of what its rows depend on (``point_key``): the
 same study run again resumes, running only the points it lacks (and those that failed). At
-the end ``results.parquet`` / ``results.json`` (factors, KPIs, wall time) and ``study.png``
-(each objective over the first factor, one line per cycle).
+the end ``results.parquet`` / ``results.json`` (factors, KPIs, wall time) and the pictures
+of offline/study_plots.py (factor effects, Pareto front, ``index.html``).
 
 Dask: a LocalCluster on 127.0.0.1 (``workers`` processes, one thread each, no dashboard) by
 default; ``--scheduler tls://host:8786`` (or tcp:// on one machine) uses a cluster started with
@@ -320,7 +320,9 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
         if frame[col].dtype == object and frame[col].map(type).nunique() > 1:
             frame[col] = frame[col].map(lambda v: None if v is None else str(v))
     frame.to_parquet(out_dir / "results.parquet", index=False)
-    _plot(study, rows, out_dir / "study.png")
+    from realtime_worker.offline import study_plots
+
+    study_plots.write_all(study, rows, _columns(study), out_dir)
     return rows
 
 
@@ -332,36 +334,6 @@ def _columns(study: Study) -> list[str]:
 
 def _num(v: Any) -> Any:
     return None if isinstance(v, float) and not math.isfinite(v) else str(v)
-
-
-def _plot(study: Study, rows: list[dict[str, Any]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    first = f"factor.{study.factors[0].path}"
-    fig, axes = plt.subplots(1, len(study.objectives), figsize=(6 * len(study.objectives), 4.5),
-                             squeeze=False)
-    for ax, obj in zip(axes[0], study.objectives, strict=True):
-        for c in study.cycles:
-            pts = sorted((r[first], r[obj]) for r in rows
-                         if r["cycle"] == c and r.get("error") is None
-                         and isinstance(r.get(obj), (int, float)))
-            if pts:
-                ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-" if len(study.factors) == 1
-                        else "o", label=c, alpha=0.8)
-        ax.set_xlabel(study.factors[0].path)
-        ax.set_ylabel(obj)
-        ax.grid(alpha=0.3)
-        if ax.lines:
-            ax.legend()
-        else:
-            ax.text(0.5, 0.5, f"no {obj} in any run", ha="center", transform=ax.transAxes)
-    fig.suptitle(f"study {study.name}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
 
 
 def iter_errors(rows: list[dict[str, Any]]) -> Iterator[str]:

@@ -53,6 +53,9 @@ objectives: [fuel_l_per_100km_soc_corrected, electric_energy_kwh]
         assert len(list(csv.DictReader(fh))) == 6
     assert json.loads((out / "results.json").read_text())["points"] == 3
     assert (out / "study.png").stat().st_size > 5000
+    assert (out / "pareto.png").stat().st_size > 5000  # two objectives
+    page = (out / "index.html").read_text()
+    assert page.count("<tr>") == 7 and "study.png" in page and "pareto.png" in page
     import pandas as pd
 
     table = pd.read_parquet(out / "results.parquet")
@@ -167,3 +170,12 @@ def test_the_same_study_on_a_dask_scheduler_and_worker_of_their_own(tmp_path: Pa
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(timeout=5)
+
+
+def test_pareto_front_by_hand() -> None:
+    """Minimising both: (1, 5), (2, 3), (4, 1) are not dominated; (3, 4) is (by (2, 3)), and
+    (2, 5) is (by (1, 5) and (2, 3))."""
+    from realtime_worker.offline.study_plots import pareto_front
+
+    pts = [(1.0, 5.0), (3.0, 4.0), (2.0, 3.0), (4.0, 1.0), (2.0, 5.0)]
+    assert pareto_front(pts) == [0, 2, 3]
