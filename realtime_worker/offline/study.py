@@ -70,7 +70,7 @@ class _Strict(BaseModel):
 
 
 class Factor(_Strict):
-    path: Annotated[str, Field(pattern=r"^(vehicle|params\.[a-z0-9_]+|[a-z0-9_]+(\.[a-z0-9_]+)+)$")]
+    path: Annotated[str, Field(pattern=r"^(vehicle|params\.[a-z0-9_]+|[a-z0-9_]+(\.[a-z0-9_]+)*)$")]
     values: list[float | str] | None = None  # levels (full factorial; sampled by LHS)
     range: tuple[float, float] | None = None  # latin hypercube: continuous [low, high]
 
