@@ -38,7 +38,7 @@ def effects(study: Study, rows: list[dict[str, Any]], path: Path) -> None:
                 if not pts:
                     continue
                 xs = [levels.index(str(x)) if levels else x for x, _ in pts]
-                style = "o-" if len(facs) == 1 else "o"
+                style = "o-" if len(facs) == 1 and not levels else "o"  # no lines across names
                 order = sorted(range(len(xs)), key=lambda k: xs[k])
                 ax.plot([xs[k] for k in order], [pts[k][1] for k in order], style, label=c,
                         alpha=0.75)
