@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 
 from backend.fleet import WORKER_LOST
+from backend.run_copies import read_transfer
 from tests.backend.conftest import Backend, short_cycle_csv
 from tests.helpers import wait_for
 from tests.security.trust_stack import B, real_stack, run_of, start_run
@@ -84,14 +85,23 @@ def test_no_delete_while_the_worker_may_still_record(tmp_path: Path) -> None:
 
 
 def test_delete_by_owner_or_admin_only_not_while_copying_audited(tmp_path: Path) -> None:
-    # A bandwidth cap keeps the recording's copy going for a few seconds.
-    with real_stack(tmp_path, transfer_max_bytes_s=300_000.0) as b:
+    # Small chunks under a bandwidth cap keep the recording's copy going for seconds.
+    with real_stack(tmp_path, transfer_max_bytes_s=100_000.0,
+                    transfer_chunk_bytes=16_384) as b:
         copies = b.client.app.state.services.copies
         b.upload_cycle("short8", short_cycle_csv(8))
         spec = {"cycle": "short8", "vehicle": "golf_gte_p2", "pace": "accelerated",
                 "speed_factor": 4.0}
         otto_run = start_run(b, b.operator, spec)
-        wait_for(lambda: copies.current == otto_run, 30.0, "the copy of otto's run under way")
+
+        def recording_in_flight() -> bool:
+            # `copies.current` alone is set for a fetch that may end at once (the worker's
+            # manifest not ready yet): wait for the recording's bytes to be moving, with
+            # most of them still to come.
+            st = read_transfer(b.settings.runs_dir / otto_run).get("recording.mf4", {})
+            return (copies.current == otto_run and st.get("state") == "fetching"
+                    and int(st.get("verified") or 0) < int(st.get("size") or 0) // 2)
+        wait_for(recording_in_flight, 30.0, "the copy of otto's recording under way")
         r = _delete(b, otto_run, b.operator2)
         assert r.status_code == 403 and "only they or an admin" in r.text
         r = _delete(b, otto_run, b.operator)
