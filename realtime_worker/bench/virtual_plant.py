@@ -117,6 +117,13 @@ class EngineParams:
     tau_lambda_s: float = 0.15  # lambda probe + transport
     start_speed_rad_s: float = 250.0 * RAD_S_PER_RPM  # fires above this when enabled
     stall_speed_rad_s: float = 200.0 * RAD_S_PER_RPM
+    # Idle governor of the engine's ECU (its target: EcuParam.IDLE_SPEED_TARGET_RPM): a PI
+    # floor under the brake-torque target, active below idle + the window, as a real ECU
+    # holds idle whatever the pedal (the model's map ICE has the same rule).
+    idle_kp_nm_s: float = 1.0
+    idle_ki_nm: float = 4.0
+    idle_window_rad_s: float = 20.0
+    idle_integral_max_nm: float = 60.0
     eta_indicated: float = 0.38
     fuel_power_idle_w: float = 1500.0
     coolant_heat_share: float = 0.30
@@ -144,6 +151,7 @@ class EngineState:
     fuel_flow_kg_s: float = 0.0
     manifold_pressure_pa: float = AMBIENT_PRESSURE_PA
     oil_pressure_pa: float = 0.0
+    idle_integral_nm: float = 0.0
 
 
 class Engine:
@@ -178,13 +186,27 @@ class Engine:
             return -friction  # fuel cut
         return pedal_0_1 * (c.full_load_nm(speed_rad_s) + friction) - friction
 
+    def _idle_floor_nm(self, dt_s: float, speed_rad_s: float) -> float:
+        """The idle governor's brake torque (PI on the speed error, integral clamped)."""
+        p, s = self.p, self.s
+        err = self.ecu.get(EcuParam.IDLE_SPEED_TARGET_RPM) * RAD_S_PER_RPM - speed_rad_s
+        if err <= -p.idle_window_rad_s:
+            s.idle_integral_nm = 0.0
+            return -math.inf
+        s.idle_integral_nm = min(p.idle_integral_max_nm,
+                                 max(0.0, s.idle_integral_nm + p.idle_ki_nm * err * dt_s))
+        return p.idle_kp_nm_s * err + s.idle_integral_nm
+
     def step(self, dt_s: float, pedal_0_1: float, enable: bool, speed_rad_s: float) -> None:
         p, s = self.p, self.s
         if s.running and (not enable or speed_rad_s < p.stall_speed_rad_s):
             s.running = False
         elif not s.running and enable and speed_rad_s > p.start_speed_rad_s:
             s.running = True
+            s.idle_integral_nm = 0.0
         target = self.target_torque_nm(pedal_0_1, speed_rad_s)
+        if s.running:
+            target = max(target, self._idle_floor_nm(dt_s, speed_rad_s))
         # Ignition away from optimum loses torque (quadratic, -30 % at 10 deg retard).
         offset = self.ecu.get(EcuParam.IGNITION_OFFSET_DEG)
         if s.running and target > 0.0:

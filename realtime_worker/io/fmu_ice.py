@@ -355,7 +355,7 @@ class FmuEngine:
     def finish(self, dt_s: float, w_mean_rad_s: float, v_mean_mps: float, e: Energy) -> None:
         self.ice.finish(dt_s, w_mean_rad_s, v_mean_mps, e)
 
-    def measure(self, torque_nm: float, fuel_rate_kg_s: float) -> None:
+    def measure(self, torque_nm: float, fuel_rate_kg_s: float, running: bool = True) -> None:
         """Ignored: the FMU is this ICE's measurement."""
 
     def measure_temperatures(self, coolant_k: float, oil_k: float) -> None:

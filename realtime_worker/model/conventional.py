@@ -15,16 +15,24 @@ from realtime_worker.model.clutch import ClutchState
 from realtime_worker.model.drivetrain import Coupling
 from realtime_worker.model.gearbox_oil import GearboxOilSetup
 from realtime_worker.model.hev_ecu import ConventionalEcu, EcuOutput
-from realtime_worker.model.ice import Ice, IceState
+from realtime_worker.model.ice import Ice, IceKind, IceState
 from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.powertrain import ClutchedDriveline
 
 # gearbox input shaft and clutch drums: the inertia on the EM's place of the P2
 INPUT_SHAFT_INERTIA_KG_M2 = 0.02
+# Starter motor, referred to the crankshaft (pinion to ring gear): a straight torque-speed
+# line from its stall torque to its no-load speed, 1.4 kW at its best (T0 * w0 / 4), the
+# size of a 1.4 l SI engine's starter (an estimate: docs/vehicle_data.md). It turns the crank
+# until the engine fires and runs; an overrunning clutch frees it above the no-load speed.
+STARTER_STALL_TORQUE_NM = 90.0
+STARTER_NO_LOAD_SPEED_RAD_S = 600.0 * math.pi / 30.0
 
 
 class Conventional(ClutchedDriveline):
-    """Conventional vehicle: starts idling with the driving clutch open."""
+    """Conventional vehicle with the driving clutch open at the start: a simulated ICE
+    starts idling; the engine on a test bench starts at rest and the starter cranks it
+    until the engine reports that it runs (its own ECU then holds idle)."""
 
     __slots__ = ("ecu",)
 
@@ -32,15 +40,26 @@ class Conventional(ClutchedDriveline):
                  ) -> None:
         super().__init__(vp, ice, Coupling(1.0, math.inf, True), INPUT_SHAFT_INERTIA_KG_M2,
                          gearbox_oil)
-        ice.state = IceState.RUNNING
         assert vp.gearbox is not None  # ClutchedDriveline checked it
         self.ecu = ConventionalEcu(vp.ice.inertia_kg_m2 + INPUT_SHAFT_INERTIA_KG_M2,
                                    vp.gearbox.sync_tau_s)
         d = self.drive
-        d.w_ice = vp.ice.idle_speed_rad_s
-        d.w_em = vp.ice.idle_speed_rad_s
+        if ice.kind is not IceKind.BENCH:  # a real engine is at rest until it is started
+            ice.state = IceState.RUNNING
+            d.w_ice = vp.ice.idle_speed_rad_s
+            d.w_em = vp.ice.idle_speed_rad_s
         self.clutches[0].locked = False
         self.clutches[0].capacity_nm = 0.0
+
+    def _starter_nm(self, enable: bool) -> float:
+        if not enable or self.ice.state is not IceState.CRANKING:
+            return 0.0
+        w = self.drive.w_ice
+        if w >= STARTER_NO_LOAD_SPEED_RAD_S:
+            return 0.0
+        if w <= 0.0:
+            return STARTER_STALL_TORQUE_NM
+        return STARTER_STALL_TORQUE_NM * (1.0 - w / STARTER_NO_LOAD_SPEED_RAD_S)
 
     def limits(self, v_mps: float) -> tuple[float, float]:
         return self._limits(0.0, v_mps)

@@ -220,16 +220,23 @@ def _solve(
             acc_em = a_em / j_em
             acc_ice = a_ice / j_ice
 
-    # The ICE alone (K0 open) is held at rest by its friction, never turned backwards.
+    # The ICE alone (K0 open) is held at rest by its friction, never turned backwards; so is
+    # the ICE locked to a free input shaft (every driving clutch open) when nothing but its
+    # own drag would turn the two backwards.
     t_ice_applied = t_ice
-    if not k0.locked and ice_free_can_stop and s.w_ice + acc_ice * dt_s < 0.0:
-        acc_ice = -s.w_ice / dt_s
-        t_ice_applied = j_ice * acc_ice + k0.torque_nm
+    if ice_free_can_stop and s.w_ice + acc_ice * dt_s < 0.0:
+        if not k0.locked:
+            acc_ice = -s.w_ice / dt_s
+            t_ice_applied = j_ice * acc_ice + k0.torque_nm
+        elif locked_c is None and a_em >= 0.0:
+            acc_ice = -s.w_ice / dt_s
+            acc_em = acc_ice
+            t_ice_applied = (j_ice + j_em) * acc_ice - a_em
     s.t_ice_applied_nm = t_ice_applied
 
     ok = True
     if k0.locked:
-        k0.torque_nm = t_ice - j_ice * acc_ice
+        k0.torque_nm = t_ice_applied - j_ice * acc_ice
         k0.slip_rad_s = 0.0
         if abs(k0.torque_nm) > k0.capacity_nm:
             k0.locked = False

@@ -21,6 +21,8 @@ class Energy:
         # ice_loss() already (extra fuel in ``fuel``, less torque in ``ice_work``), so it is
         # reported, never added to the residual a second time.
         "ice_friction_extra",
+        # conventional only: work the (12 V) starter motor puts into the crank while cranking
+        "starter",
     )
     # declared for the type checker (the slots above hold them; all start at 0.0)
     fuel: float
@@ -44,6 +46,7 @@ class Energy:
     _wheel_bin: float
     _bin_end_s: float
     ice_friction_extra: float
+    starter: float
 
     def __init__(self) -> None:
         # each term by name (a class compiled by mypyc has no __slots__ to iterate)
@@ -52,7 +55,7 @@ class Energy:
         self.brake = self.roll = self.air = self.grade = 0.0
         self.ke_start = self.ke_end = self.bat_start = self.bat_end = 0.0
         self.wheel_pos = self.wheel_neg = self._wheel_bin = 0.0
-        self.ice_friction_extra = 0.0
+        self.ice_friction_extra = self.starter = 0.0
         self._bin_end_s = 1.0
 
     def ice_loss(self) -> float:
@@ -62,8 +65,9 @@ class Energy:
         return self.em_el - self.em_work
 
     def residual(self) -> float:
-        """Fuel + battery energy in - (wheel-side uses + every loss + stored kinetic energy)."""
-        e_in = self.fuel + (self.bat_start - self.bat_end)
+        """Fuel + battery energy + starter work in - (wheel-side uses + every loss + stored
+        kinetic energy)."""
+        e_in = self.fuel + (self.bat_start - self.bat_end) + self.starter
         e_out = (
             self.ice_loss() + self.em_loss() + self.battery_loss + self.aux + self.gearbox_loss
             + self.clutch_loss + self.brake + self.roll + self.air + self.grade

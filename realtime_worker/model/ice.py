@@ -92,8 +92,9 @@ class Ice(Protocol):
         """After the drivetrain step: the step's mean crank and vehicle speed (thermal
         state, energy terms of the variant)."""
 
-    def measure(self, torque_nm: float, fuel_rate_kg_s: float) -> None:
-        """Bench (or co-simulation) measurement for the next step; ignored when simulated."""
+    def measure(self, torque_nm: float, fuel_rate_kg_s: float, running: bool = True) -> None:
+        """Bench (or co-simulation) measurement for the next step; ignored when simulated.
+        ``running``: the engine reports itself firing (the bench's own flag)."""
 
     def measure_temperatures(self, coolant_k: float, oil_k: float) -> None:
         """Measured engine temperatures; ignored by a variant that computes its own."""
@@ -160,7 +161,7 @@ class IceCurves:
     def finish(self, dt_s: float, w_mean_rad_s: float, v_mean_mps: float, e: Energy) -> None:
         return None
 
-    def measure(self, torque_nm: float, fuel_rate_kg_s: float) -> None:
+    def measure(self, torque_nm: float, fuel_rate_kg_s: float, running: bool = True) -> None:
         return None
 
     def measure_temperatures(self, coolant_k: float, oil_k: float) -> None:
@@ -268,15 +269,19 @@ class MeasuredIce(IceCurves):
     """The engine on the test bench: torque, fuel flow and temperatures are measured.
 
     ``measure`` (and ``measure_temperatures``) before the step; ``step`` keeps the start state
-    from the ECU's enable and the crank speed, and takes the measured values as this step's."""
+    from the ECU's enable, the crank speed and the engine's own running flag (it is RUNNING
+    only once the engine says it fires, and falls back to CRANKING if it stalls), and takes
+    the measured values as this step's."""
 
-    __slots__ = ("measured_torque_nm", "measured_fuel_kg_s", "_coolant_k", "_oil_k")
+    __slots__ = ("measured_torque_nm", "measured_fuel_kg_s", "measured_running", "_coolant_k",
+                 "_oil_k")
     kind = IceKind.BENCH
 
     def __init__(self, p: IceParams, running: bool = False) -> None:
         super().__init__(p, running)
         self.measured_torque_nm = 0.0
         self.measured_fuel_kg_s = 0.0
+        self.measured_running = False  # until the bench says so
         # NaN = unknown, which never triggers the HEV-ECU's warm-up rule
         self._coolant_k = math.nan
         self._oil_k = math.nan
@@ -289,20 +294,26 @@ class MeasuredIce(IceCurves):
     def oil_temp_k(self) -> float:
         return self._oil_k
 
-    def measure(self, torque_nm: float, fuel_rate_kg_s: float) -> None:
+    def measure(self, torque_nm: float, fuel_rate_kg_s: float, running: bool = True) -> None:
         self.measured_torque_nm = torque_nm
         self.measured_fuel_kg_s = fuel_rate_kg_s
+        self.measured_running = running
 
     def measure_temperatures(self, coolant_k: float, oil_k: float) -> None:
         self._coolant_k = coolant_k
         self._oil_k = oil_k
 
     def step(self, dt_s: float, w_rad_s: float, t_target_nm: float, enable: bool) -> None:
-        self.state = (IceState.CRANKING if self.state is IceState.OFF else
-                      self.state) if enable else IceState.OFF
-        if self.state is IceState.CRANKING and w_rad_s >= self.p.firing_speed_rad_s:
-            self.state = IceState.RUNNING
-            self.starts += 1
+        if not enable:
+            self.state = IceState.OFF
+        elif not self.measured_running:
+            self.state = IceState.CRANKING  # enabled, not (or no longer) firing
+        else:
+            if self.state is IceState.OFF:
+                self.state = IceState.CRANKING
+            if self.state is IceState.CRANKING and w_rad_s >= self.p.firing_speed_rad_s:
+                self.state = IceState.RUNNING
+                self.starts += 1
         fuel = self.measured_fuel_kg_s
         self.torque_nm = self.measured_torque_nm
         self.fuel_rate_kg_s = fuel

@@ -99,7 +99,7 @@ class ClutchedDriveline:
 
     __slots__ = ("vp", "ice", "battery", "gearbox", "gearbox_oil", "drive", "k0", "clutches",
                  "last_out", "fuel_kg", "j_in_kg_m2", "t_em_nm", "k_active", "t_alt_nm",
-                 "f_gb_n", "f_traction_n", "t_clutch_nm", "slip_w")
+                 "f_gb_n", "f_traction_n", "t_clutch_nm", "slip_w", "t_starter_nm")
 
     def __init__(self, vp: VehicleParams, ice: Ice, k0: Coupling, j_in_kg_m2: float,
                  gearbox_oil: GearboxOilSetup | None) -> None:
@@ -130,6 +130,7 @@ class ClutchedDriveline:
         self.f_traction_n = 0.0  # force at the wheels through the clutches, net of loss
         self.t_clutch_nm = 0.0  # torque into the gearbox
         self.slip_w = 0.0  # slip power of K0 and the driving clutches
+        self.t_starter_nm = 0.0  # starter motor torque on the crankshaft (conventional)
 
     @property
     def strategy(self) -> StrategyParams | None:
@@ -158,6 +159,10 @@ class ClutchedDriveline:
                             o.min_input_rad_s, o.open_driveline,
                             pedal_accel > ACCELERATING_PEDAL)
 
+    def _starter_nm(self, enable: bool) -> float:
+        """Starter motor torque on the crankshaft in this step (none: the EM cranks, P2)."""
+        return 0.0
+
     def _open_clutches(self) -> None:
         """Safe stop: every driving clutch opens in this step (not through the ramps)."""
         for c in self.clutches:
@@ -177,23 +182,30 @@ class ClutchedDriveline:
             w_alt = d.w_ice if d.w_ice > ip.idle_speed_rad_s else ip.idle_speed_rad_s
             t_alt = ip.accessory_power_w / ip.alternator_efficiency / w_alt
         self.t_alt_nm = t_alt
+        t_st = self._starter_nm(o.ice_enable)
+        self.t_starter_nm = t_st
         gb = self.gearbox
         f_gb = gb.loss_force_n(v_mps, gb.transmitted_torque_nm())
         self.f_gb_n = f_gb
         drivetrain_step(d, dt_s, ip.inertia_kg_m2, self.j_in_kg_m2, m_veh_kg,
-                        ice.torque_nm - t_alt, self.t_em_nm, f_dyn_n, f_roll_n,
+                        ice.torque_nm - t_alt + t_st, self.t_em_nm, f_dyn_n, f_roll_n,
                         o.f_brake_friction_n, f_gb, ice.fuel_rate_kg_s <= 0.0)
 
     def book(self, dt_s: float, e: Energy) -> None:
-        """Fuel, ICE work, alternator, clutch slip and gearbox losses of the last step."""
+        """Fuel, ICE work, alternator, starter, clutch slip and gearbox losses of the last
+        step."""
         d = self.drive
         ice = self.ice
         t_alt = self.t_alt_nm
+        t_st = self.t_starter_nm
         fuel = ice.fuel_rate_kg_s * dt_s
         self.fuel_kg += fuel
         e.fuel += fuel * self.vp.ice.fuel_lhv_j_kg
-        e.ice_work += (d.t_ice_applied_nm + t_alt) * d.w_ice_mean * dt_s
-        e.aux += t_alt * d.w_ice_mean * dt_s
+        w = d.w_ice_mean
+        e.ice_work += (d.t_ice_applied_nm + t_alt - t_st) * w * dt_s
+        e.aux += t_alt * w * dt_s
+        if t_st != 0.0:
+            e.starter += t_st * w * dt_s
         ice.finish(dt_s, d.w_ice_mean, d.v_mean, e)
         vm = d.v_mean
         slip_w = d.slip_loss_w

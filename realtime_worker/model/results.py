@@ -188,6 +188,7 @@ class RunSummary:
             "energy_j": {
                 "fuel": e.fuel,
                 "battery_out": e.bat_start - e.bat_end,
+                "starter": e.starter,
                 "ice_work": e.ice_work,
                 "ice_loss": e.ice_loss(),
                 "em_loss": e.em_loss(),

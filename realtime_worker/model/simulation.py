@@ -165,9 +165,10 @@ class Simulation:
         return self.powertrain.strategy
 
     # -- bench link ---------------------------------------------------------------------------
-    def set_measured_ice(self, torque_nm: float, fuel_rate_kg_s: float) -> None:
-        """Bench mode: the engine's measured torque and fuel flow for the next step."""
-        self.powertrain.ice.measure(torque_nm, fuel_rate_kg_s)
+    def set_measured_ice(self, torque_nm: float, fuel_rate_kg_s: float, running: bool) -> None:
+        """Bench mode: the engine's measured torque and fuel flow for the next step, and
+        whether it reports itself running."""
+        self.powertrain.ice.measure(torque_nm, fuel_rate_kg_s, running)
 
     def set_measured_temperatures(self, coolant_k: float, oil_k: float) -> None:
         """Bench mode: engine temperatures for the HEV-ECU's warm-up strategy.

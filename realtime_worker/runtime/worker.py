@@ -376,11 +376,11 @@ class Worker(WorkerCommands):
         if stepping:
             if r.info.bench_source:
                 if m.valid:
-                    sim.set_measured_ice(m.torque_nm, m.fuel_flow_kg_s)
+                    sim.set_measured_ice(m.torque_nm, m.fuel_flow_kg_s, m.ice_running)
                     # the engine's own temperatures for the HEV-ECU (warm-up rule)
                     sim.set_measured_temperatures(m.coolant_temp_k, m.oil_temp_k)
                 else:  # the watchdog stops the run; until then no torque from noise
-                    sim.set_measured_ice(0.0, 0.0)
+                    sim.set_measured_ice(0.0, 0.0, False)
             sim.step()
         s = sim.sample
         if sup.stopping or state not in (S.RUNNING, S.PAUSED):

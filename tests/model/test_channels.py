@@ -105,7 +105,7 @@ def test_every_declared_channel_is_produced_by_every_step(hev: VehicleParams,
             for name in changing:  # forget the last step's values (the fixed ones stay)
                 setattr(sim.row, name, _UNSET)
             sim.set_measured_ice(40.0 if sim.ice_enable else -5.0, 0.002 if sim.ice_enable
-                                 else 0.0)
+                                 else 0.0, sim.ice_enable)
             sim.step()
             n += 1
             if n % 997 == 0 or sim.finished:  # checking each step costs 40 isinstance calls

@@ -190,3 +190,21 @@ def test_safe_stop_opens_clutches_zeroes_em_and_brakes_to_rest(hev: VehicleParam
         sim.step()
     assert sim.drive.v == 0.0  # braked to standstill
     assert abs(sim.energy.residual()) < 1e-6 * max(sim.energy.fuel, 1e6)
+
+
+def test_a_free_crank_and_input_shaft_stop_at_rest_never_turn_backwards() -> None:
+    """K0 a rigid joint, every driving clutch open, the unfuelled ICE's drag -10 Nm: the
+    pair decelerates at 10 / (J_ice + J_in) (hand calculation) and stays at rest."""
+    k0 = Coupling(1.0, math.inf, True)
+    s = DrivetrainState(k0, (Coupling(10.0, 0.0, False),))
+    j_ice, j_in = 0.15, 0.02
+    s.w_ice = s.w_em = 5.0
+    dt_step(s, 0.001, j_ice, j_in, 1000.0, -10.0, 0.0, 0.0, 0.0, 0.0, 0.0, True)
+    assert s.w_ice == pytest.approx(5.0 - 10.0 / (j_ice + j_in) * 0.001)
+    for _ in range(200):  # 5 rad/s is gone after 85 ms
+        dt_step(s, 0.001, j_ice, j_in, 1000.0, -10.0, 0.0, 0.0, 0.0, 0.0, 0.0, True)
+        assert s.w_ice >= 0.0 and s.w_em == s.w_ice
+    assert s.w_ice == 0.0 and s.t_ice_applied_nm == 0.0  # held by its friction
+    # fuelled, a negative torque is a real (motoring) load: not held
+    dt_step(s, 0.001, j_ice, j_in, 1000.0, -10.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
+    assert s.w_ice < 0.0

@@ -39,15 +39,23 @@ def test_measured_ice_takes_the_bench_values_and_counts_starts(hev: VehicleParam
     ice = MeasuredIce(hev.ice)
     assert isinstance(ice, Ice) and ice.kind is IceKind.BENCH
     fire = hev.ice.firing_speed_rad_s
-    ice.measure(-12.0, 0.0)
+    ice.measure(-12.0, 0.0, running=False)
     ice.step(DT, 0.5 * fire, 50.0, True)  # cranked below the firing speed
     assert ice.state is IceState.CRANKING and ice.starts == 0
-    ice.measure(55.0, 0.0011)
+    ice.step(DT, 2.0 * fire, 50.0, True)  # fast enough, but the engine has not fired yet
+    assert ice.state is IceState.CRANKING and ice.starts == 0
+    ice.measure(55.0, 0.0011, running=True)
     ice.step(DT, fire, 50.0, True)
     assert ice.state is IceState.RUNNING and ice.starts == 1
     assert (ice.torque_nm, ice.fuel_rate_kg_s) == (55.0, 0.0011)
     ice.measure_temperatures(301.0, 305.0)
     assert (ice.coolant_temp_k, ice.oil_temp_k) == (301.0, 305.0)
+    ice.measure(-12.0, 0.0, running=False)  # it stalled on the bench
+    ice.step(DT, fire, 50.0, True)
+    assert ice.state is IceState.CRANKING
+    ice.measure(40.0, 0.0009, running=True)
+    ice.step(DT, fire, 50.0, True)
+    assert ice.state is IceState.RUNNING and ice.starts == 2
     ice.step(DT, fire, 0.0, False)
     assert ice.state is IceState.OFF
 

@@ -277,7 +277,7 @@ def test_measured_temperatures_feed_the_warm_up_rule_in_bench_mode() -> None:
         seen = IceOnReason.NONE
         while not sim.finished:
             sim.set_measured_temperatures(coolant_k, coolant_k)
-            sim.set_measured_ice(-5.0, 0.0)  # the bench engine only drags here
+            sim.set_measured_ice(-5.0, 0.0, False)  # the bench engine only drags here
             sim.step()
             seen |= _reasons(sim)
         assert bool(seen & IceOnReason.WARM_UP) is expect

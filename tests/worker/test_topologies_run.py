@@ -1,9 +1,8 @@
-"""The hybrid topologies in the real worker on the virtual bench: a whole NEDC each with the
-engine on the bench (the dyno follows the model's crank speed, decoupled from the wheels in
-the power split and the series; the model reads the measured torque over CAN), recorded at
-1 kHz (with the MG1 channels where there is an MG1). Not the conventional twin: with the
-engine on the bench it does not start the bench engine (its model starts idling, the bench
-engine is off and the crank speed falls from idle at t = 0): an open defect."""
+"""Every topology in the real worker on the virtual bench: a whole NEDC each with the engine
+on the bench (the dyno follows the model's crank speed, decoupled from the wheels in the
+power split and the series; the model reads the measured torque over CAN), recorded at 1 kHz
+(with the MG1 channels where there is an MG1). The conventional twin starts its bench engine
+from rest with its starter, as a car does."""
 
 from __future__ import annotations
 
@@ -39,6 +38,7 @@ DONE = (c.RunState.FINISHED, c.RunState.ABORTED, c.RunState.FAULT)
     ("golf_gte_p2", "parallel_p2", 3.8, 5.2),
     ("prius3_power_split", "power_split", 3.0, 4.5),
     ("qashqai_epower_series", "series", 4.5, 7.0),
+    ("golf_tsi_conventional", "conventional", 5.0, 7.5),
 ])
 def test_every_topology_runs_a_whole_nedc_with_the_engine_on_the_bench(
         long_rig: Rig, vehicle: str, topology: str, fuel_lo: float, fuel_hi: float) -> None:
@@ -56,7 +56,14 @@ def test_every_topology_runs_a_whole_nedc_with_the_engine_on_the_bench(
         w_ice = mdf.get("ice_speed_rad_s").samples
         v = mdf.get("speed_mps").samples
         mg1 = mdf.get("mg1_speed_rad_s").samples
+        fuel = mdf.get("fuel_rate_kg_s").samples
     assert len(w_ice) == 1_180_000
+    assert w_ice.min() >= 0.0  # a crank is never turned backwards
+    if topology == "conventional":
+        # started from rest by the starter: the bench engine fires within 2 s and idles at
+        # its ECU's 750 rpm before the first acceleration at 11 s
+        assert w_ice[0] < 5.0 and (fuel[:2000] > 0.0).any()
+        assert abs(np.median(w_ice[5000:10_000]) * 30.0 / np.pi - 750.0) < 10.0
     if topology in ("power_split", "series"):
         assert np.isfinite(mg1).all()
         # the crank speed the dyno follows is the model's own, not tied to the wheels
