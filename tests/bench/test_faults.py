@@ -14,8 +14,9 @@ from tests.bench.conftest import Rig, cmd
 
 MECH, THERMAL = "BENCH_ICE_MECH", "BENCH_ICE_THERMAL"
 
-CASES: dict[str, tuple[Callable[[BenchFaults], None], AlarmCode, str, str | None]] = {
-    "silence": (lambda f: setattr(f, "silence", True), AlarmCode.FRAME_TIMEOUT, MECH, None),
+CASES: dict[str, tuple[Callable[[BenchFaults], None], AlarmCode, str | None, str | None]] = {
+    # silence: the frame heard longest ago goes stale first (MECH or a 10 ms one, by phase)
+    "silence": (lambda f: setattr(f, "silence", True), AlarmCode.FRAME_TIMEOUT, None, None),
     "drop_thermal": (lambda f: f.drop_frames.add(THERMAL), AlarmCode.FRAME_TIMEOUT, THERMAL,
                      None),
     "corrupt_checksum": (lambda f: f.corrupt_checksum.add(MECH), AlarmCode.BAD_CHECKSUM, MECH,
@@ -51,10 +52,17 @@ def test_fault_injection_raises_its_alarm_and_shuts_down(active_rig: Rig, case: 
     assert not m.valid
     reason = rig.bench.watchdog.shutdown_reason
     assert reason is not None
+    if frame is None:
+        assert reason.frame is not None and reason.frame.startswith("BENCH_"), reason
+        frame = reason.frame
     assert (reason.code, reason.frame, reason.signal) == (code, frame, signal), reason
     assert reason.severity is AlarmSeverity.SHUTDOWN
     if code is AlarmCode.FRAME_TIMEOUT:
-        assert reason.t_s - t_fault == pytest.approx(0.021, abs=0.0025)  # 20 ms + 1 cycle
+        # 20 ms after the last frame + 1 step; that frame came up to one frame cycle (1 ms
+        # mechanical, 10 ms thermal) before the fault, depending on the phase of the fault
+        cycle = rig.virtual.codec.frames[frame].cycle_s or 0.0
+        d = reason.t_s - t_fault
+        assert 0.021 - cycle - 0.0025 <= d <= 0.021 + 0.0025, (d, cycle)
     events = rig.bench.pop_alarms()
     assert events[0].severity is AlarmSeverity.WARNING or code is AlarmCode.BENCH_FAULT
     assert any(e is reason for e in events)
