@@ -82,6 +82,7 @@ class DrivetrainState:
         "w_em_mean",
         "v_mean",
         "_acc",
+        "_ice_held",
     )
 
     def __init__(self, k0: Coupling, clutches: tuple[Coupling, ...]) -> None:
@@ -101,6 +102,7 @@ class DrivetrainState:
         self.w_em_mean = 0.0
         self.v_mean = 0.0
         self._acc = (0.0, 0.0, 0.0)
+        self._ice_held = False  # this step brings the ICE exactly to rest (its drag holds it)
 
 
 def _sgn(x: float) -> float:
@@ -224,14 +226,18 @@ def _solve(
     # the ICE locked to a free input shaft (every driving clutch open) when nothing but its
     # own drag would turn the two backwards.
     t_ice_applied = t_ice
+    held = False
     if ice_free_can_stop and s.w_ice + acc_ice * dt_s < 0.0:
         if not k0.locked:
+            held = True
             acc_ice = -s.w_ice / dt_s
             t_ice_applied = j_ice * acc_ice + k0.torque_nm
         elif locked_c is None and a_em >= 0.0:
+            held = True
             acc_ice = -s.w_ice / dt_s
             acc_em = acc_ice
             t_ice_applied = (j_ice + j_em) * acc_ice - a_em
+    s._ice_held = held
     s.t_ice_applied_nm = t_ice_applied
 
     ok = True
@@ -286,6 +292,10 @@ def _integrate_and_join(
     s.w_ice += acc_ice * dt_s
     s.w_em += acc_em * dt_s
     s.v += acc_v * dt_s
+    if s._ice_held:  # exactly at rest, not a rounding error below it
+        s.w_ice = 0.0
+        if k0.locked:
+            s.w_em = 0.0
     if s.v < 0.0:
         s.v = 0.0
     locked_c = None
