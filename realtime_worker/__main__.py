@@ -116,12 +116,21 @@ def _run_fmu(args: argparse.Namespace) -> RunFmu | None:
 
 
 def _study(args: argparse.Namespace) -> int:
-    from realtime_worker.offline.study import iter_errors, load_study, run_study
+    from realtime_worker.offline.study import (
+        iter_errors,
+        load_study,
+        run_study,
+        scheduler_security,
+    )
 
     study = load_study(Path(args.file))
+    security = None
+    if args.scheduler is not None:
+        security = scheduler_security(args.scheduler, args.tls_ca_file, args.tls_cert,
+                                      args.tls_key)
     out = Path(args.out) if args.out else Path("data") / "studies" / study.name
     rows = run_study(study, out, scheduler=args.scheduler, workers=args.workers,
-                     progress=not args.quiet)
+                     progress=not args.quiet, security=security)
     errors = list(iter_errors(rows))
     print(f"study {study.name}: {len(rows)} runs, {len(errors)} failed; results in {out}/ "
           "(results.csv, results.json, study.png)")
@@ -204,8 +213,13 @@ def main(argv: list[str] | None = None) -> int:
     st.add_argument("file", help="the study YAML (e.g. studies/p2_doh.yaml)")
     st.add_argument("--out", default=None, help="output folder (default data/studies/<name>)")
     st.add_argument("--scheduler", default=None,
-                    help="a running Dask scheduler (tls://host:8786); default: a LocalCluster "
-                    "on 127.0.0.1")
+                    help="a running Dask scheduler, TLS only (tls://host:8786); default: a "
+                    "LocalCluster on 127.0.0.1 with a certificate of its own")
+    st.add_argument("--tls-ca-file", default=None,
+                    help="with --scheduler: the CA that signed the scheduler's certificate")
+    st.add_argument("--tls-cert", default=None, help="with --scheduler: this client's "
+                    "certificate (default: distributed.comm.tls of the Dask configuration)")
+    st.add_argument("--tls-key", default=None, help="with --scheduler: its private key")
     st.add_argument("--workers", type=int, default=2,
                     help="LocalCluster worker processes (default 2)")
     st.add_argument("--quiet", action="store_true", help="no progress bar")

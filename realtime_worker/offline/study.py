@@ -27,9 +27,11 @@ same study run again resumes, running only the points it lacks (and those that f
 the end ``results.parquet`` / ``results.json`` (factors, KPIs, wall time) and the pictures
 of offline/study_plots.py (factor effects, Pareto front, ``index.html``).
 
-Dask: a LocalCluster on 127.0.0.1 (``workers`` processes, one thread each, no dashboard) by
-default; ``--scheduler tls://host:8786`` (or tcp:// on one machine) uses a cluster started with
-``dask scheduler`` / ``dask worker`` (docs/studies.md, TLS for anything across machines).
+Dask: a LocalCluster on 127.0.0.1 (``workers`` processes, one thread each, no dashboard,
+TLS links with a certificate made for it alone) by default; ``--scheduler tls://host:8786``
+uses a cluster started with ``dask scheduler`` / ``dask worker`` and TLS client certificates
+(docs/studies.md). A plain ``tcp://`` scheduler is refused: it runs whatever anyone who
+reaches it sends.
 """
 
 from __future__ import annotations
@@ -248,11 +250,53 @@ def run_point(study_json: str, index: int, point: dict[str, Any]) -> list[dict[s
     return rows
 
 
-def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers: int = 2,
-              progress: bool = True) -> list[dict[str, Any]]:
-    """Every point on Dask (a LocalCluster unless ``scheduler``); rows as they complete."""
-    from dask.distributed import Client, LocalCluster, as_completed
+def local_cluster(workers: int) -> Any:
+    """A LocalCluster on 127.0.0.1 whose links are TLS with a certificate made for it alone
+    (``Security.temporary``): a process on this machine without it cannot connect, submit
+    work or read results. One thread per worker process, no dashboard."""
+    from dask.distributed import LocalCluster, Security
 
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                        host="127.0.0.1", protocol="tls://", security=Security.temporary(),
+                        dashboard_address=None)
+
+
+def scheduler_security(scheduler: str, ca_file: str | None = None, cert: str | None = None,
+                       key: str | None = None) -> Any:
+    """The client's credentials for a running scheduler: TLS only (a ``tcp://`` scheduler runs
+    whatever anyone who reaches it sends). The files given, else Dask's own configuration
+    (``distributed.comm.tls``)."""
+    from dask.distributed import Security
+
+    if not scheduler.startswith("tls://"):
+        raise StudyError(f"scheduler {scheduler!r}: only tls:// schedulers (a plain tcp:// "
+                         "one has no authentication); start it with --tls-ca-file, "
+                         "--tls-cert and --tls-key (docs/studies.md)")
+    given = {"tls_ca_file": ca_file, "tls_client_cert": cert, "tls_client_key": key}
+    if any(given.values()) and not all(given.values()):
+        raise StudyError("--tls-ca-file, --tls-cert and --tls-key go together")
+    if all(given.values()):
+        for flag, f in zip(("--tls-ca-file", "--tls-cert", "--tls-key"), given.values(),
+                           strict=True):
+            if not Path(str(f)).is_file():
+                raise StudyError(f"{flag} {f}: no such file")
+        return Security(require_encryption=True, **given)
+    sec = Security(require_encryption=True)
+    if not (sec.tls_ca_file and sec.tls_client_cert):
+        raise StudyError(f"scheduler {scheduler}: no client certificate (give --tls-ca-file, "
+                         "--tls-cert, --tls-key or set distributed.comm.tls in the Dask "
+                         "configuration)")
+    return sec
+
+
+def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers: int = 2,
+              progress: bool = True, security: Any = None) -> list[dict[str, Any]]:
+    """Every point on Dask (a TLS LocalCluster unless ``scheduler``, whose ``security`` is
+    ``scheduler_security``'s); rows as they complete."""
+    from dask.distributed import Client, as_completed
+
+    if scheduler is not None and security is None:
+        security = scheduler_security(scheduler)
     pts = points(study)
     out_dir.mkdir(parents=True, exist_ok=True)
     cache = out_dir / "points"  # finished points by key: a study run again resumes
@@ -270,9 +314,10 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
                                                     "points": pts}, indent=2) + "\n")
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None)
-    client = Client(cluster if cluster is not None else scheduler)
+        cluster = local_cluster(workers)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler, security=security)
     rows: list[dict[str, Any]] = []
     bar = None
     if progress:

@@ -13,7 +13,15 @@ from pathlib import Path
 
 import pytest
 
-from realtime_worker.offline.study import Study, StudyError, load_study, points, run_study
+from realtime_worker.offline.study import (
+    Study,
+    StudyError,
+    load_study,
+    local_cluster,
+    points,
+    run_study,
+    scheduler_security,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -125,39 +133,66 @@ def test_study_cli_refuses_a_bad_file_without_a_traceback(tmp_path: Path) -> Non
     assert r.returncode == 2 and "factors" in r.stderr and "Traceback" not in r.stderr
 
 
+def _pem_files(tmp_path: Path) -> dict[str, str]:
+    """A CA-signed certificate and key of their own (``Security.temporary``), as the files the
+    ``dask`` commands take."""
+    from dask.distributed import Security
+
+    sec = Security.temporary()
+    files = {"ca": sec.tls_ca_file, "cert": sec.tls_client_cert, "key": sec.tls_client_key}
+    out = {}
+    for name, pem in files.items():
+        f = tmp_path / f"{name}.pem"
+        f.write_text(str(pem))
+        f.chmod(0o600)
+        out[name] = str(f)
+    return out
+
+
 def test_the_same_study_on_a_dask_scheduler_and_worker_of_their_own(tmp_path: Path) -> None:
     """``--scheduler``: a ``dask scheduler`` and a ``dask worker`` started as processes (on
-    loopback, no dashboards), the study's rows come back from that worker."""
+    loopback, TLS with client certificates, no dashboards), the study's rows come back from
+    that worker; a client without the CA's certificate is refused."""
     import time
+
+    from dask.distributed import Client, Security
 
     from tests.helpers import free_port, wait_for
 
+    pem = _pem_files(tmp_path)
+    tls = ["--tls-ca-file", pem["ca"], "--tls-cert", pem["cert"], "--tls-key", pem["key"]]
     port = free_port()
+    addr = f"tls://127.0.0.1:{port}"
     bin_dir = Path(sys.executable).parent
     sched = subprocess.Popen([str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1",
-                              "--port", str(port), "--no-dashboard"],
+                              "--port", str(port), "--no-dashboard", "--protocol", "tls", *tls],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    worker = subprocess.Popen([str(bin_dir / "dask"), "worker", f"tcp://127.0.0.1:{port}",
-                               "--host", "127.0.0.1", "--nthreads", "1", "--nworkers", "1",
-                               "--no-dashboard", "--death-timeout", "60"], cwd=ROOT,
+    worker = subprocess.Popen([str(bin_dir / "dask"), "worker", addr, "--host", "127.0.0.1",
+                               "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
+                               "--death-timeout", "60", *tls], cwd=ROOT,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        from dask.distributed import Client
+        sec = scheduler_security(addr, pem["ca"], pem["cert"], pem["key"])
 
         def one_worker() -> bool:
             try:
-                with Client(f"tcp://127.0.0.1:{port}", timeout=5) as c:
+                with Client(addr, timeout=5, security=sec) as c:
                     return len(c.scheduler_info()["workers"]) == 1
             except OSError:
                 return False
 
         wait_for(one_worker, 60.0, "the dask worker registered", poll_s=0.5)
+        # strangers: no TLS at all, and TLS with a certificate of another CA
+        with pytest.raises(OSError):
+            Client(f"tcp://127.0.0.1:{port}", timeout=3)
+        with pytest.raises(OSError):
+            Client(addr, timeout=3, security=Security.temporary())
         study = Study.model_validate({
             "name": "remote", "vehicle": "golf_gte_p2", "cycles": ["nedc@0:40"],
             "factors": [{"path": "body.mass_kg", "values": [1550.0, 1700.0]}]})
         t0 = time.monotonic()
-        rows = run_study(study, tmp_path / "out", scheduler=f"tcp://127.0.0.1:{port}",
-                         progress=False)
+        rows = run_study(study, tmp_path / "out", scheduler=addr, progress=False,
+                         security=sec)
         assert time.monotonic() - t0 < 120
         assert [r["error"] for r in rows] == [None, None]
         assert [r["factor.body.mass_kg"] for r in rows] == [1550.0, 1700.0]
@@ -170,6 +205,39 @@ def test_the_same_study_on_a_dask_scheduler_and_worker_of_their_own(tmp_path: Pa
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(timeout=5)
+
+
+def test_the_local_cluster_takes_no_stranger(tmp_path: Path) -> None:
+    """The default LocalCluster's links are TLS with its own certificate: a plain client, or
+    one with another certificate, cannot connect; the study's own client can."""
+    from dask.distributed import Client, Security
+
+    with local_cluster(1) as cluster:
+        addr = cluster.scheduler_address
+        assert addr.startswith("tls://127.0.0.1:")
+        with pytest.raises(OSError):
+            Client(addr.replace("tls://", "tcp://"), timeout=3)
+        with pytest.raises(OSError):
+            Client(addr, timeout=3, security=Security.temporary())
+        with Client(cluster) as c:
+            assert c.submit(sum, [1, 2], pure=False).result() == 3
+
+
+@pytest.mark.parametrize(("scheduler", "files", "message"), [
+    ("tcp://127.0.0.1:8786", (None, None, None), "only tls://"),
+    ("tls://127.0.0.1:8786", ("ca.pem", None, None), "go together"),
+    ("tls://127.0.0.1:8786", ("ca.pem", "c.pem", "k.pem"), "no such file"),
+])
+def test_scheduler_links_must_be_tls_with_certificates(
+        tmp_path: Path, scheduler: str, files: tuple[str | None, ...], message: str) -> None:
+    with pytest.raises(StudyError, match=message):
+        scheduler_security(scheduler, *(str(tmp_path / f) if f else None for f in files))
+    p = _write(tmp_path, "name: x\nvehicle: golf_gte_p2\ncycles: [nedc@0:20]\nfactors:\n"
+               "  - {path: body.mass_kg, values: [1500.0]}\n")
+    r = subprocess.run([sys.executable, "-m", "realtime_worker", "study", str(p), "--quiet",
+                        "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path / "o")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "only tls://" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_pareto_front_by_hand() -> None:
