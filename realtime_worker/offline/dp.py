@@ -1,0 +1,313 @@
+"""Dynamic programming: the fuel-optimal operation of a parallel P2 hybrid on a known cycle.
+
+The reference the rule-based HEV-ECU is measured against (issue 16, part 3; the method of
+Sundstroem & Guzzella's generic DP function, written here from the textbook recursion): a
+quasi-static backward model built from the same vehicle file and maps as the forward model,
+
+* time steps of ``dt_s`` (1 s): the cycle gives the mean speed and the acceleration of each
+  step, Eqs. 1-6 the force at the wheels, the gear its input speed ``w = k_g v`` and torque
+  (the gearbox loss maps, the input shaft's and, with K0 closed, the crank's inertia);
+* the state: SOC on a grid (``soc_points`` over ``soc_init +- soc_span``, inside the battery
+  window), the cost-to-go interpolated linearly between grid points;
+* the controls of each step: the gear, and the ICE off (K0 open, the EM alone; braking beyond
+  the EM's limit goes to the friction brakes) or on at one of ``ice_levels`` torques from 0 to
+  full load, the EM taking the rest (its torque limit and loss maps, the battery's power
+  limits and Eqs. 11-14, the auxiliaries from the battery);
+* the cost: fuel mass from the ICE's fuel map; at the end the SOC must be back at its start
+  (``terminal_cost_kg``: a penalty below it that no way of charging undercuts).
+
+Not modelled (each one makes the DP slightly optimistic, and is said in its report): clutch
+slip at launch, the energy of ICE starts, shift losses, the rule-based ECU's minimum on-times.
+Pure numpy; ``solve`` of the NEDC takes seconds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from realtime_worker.model import vehicle
+from realtime_worker.model.cycles import Cycle
+from realtime_worker.model.em import ETA_FLOOR
+from realtime_worker.model.maps import Extrapolation, Table1D, Table2D
+from realtime_worker.model.params import Topology, VehicleParams
+
+Array = NDArray[np.float64]
+# cost of an infeasible choice (finite, so that interpolating the cost-to-go stays defined)
+INFEASIBLE_KG = 1e9
+# A SOC below the start at the end costs this many times the fuel that would store the
+# missing energy at a poor 25 % (ICE x charging chain): more than any way of charging costs, so
+# the optimum ends at the start, but no steeper (the cost-to-go is interpolated linearly
+# between grid points: a kink of slope change S costs up to S h / 4 in a cell of width h).
+FINAL_SOC_PENALTY = 3.0
+PENALTY_CHAIN_EFFICIENCY = 0.25
+
+
+def terminal_cost_kg(vp: VehicleParams, soc: Any, soc_start: float) -> Any:
+    """The end's cost: the penalty for a SOC below the start (kg of fuel)."""
+    assert vp.battery is not None
+    per_soc = (FINAL_SOC_PENALTY * vp.battery.energy_nom_j
+               / (PENALTY_CHAIN_EFFICIENCY * vp.ice.fuel_lhv_j_kg))
+    return per_soc * np.maximum(soc_start - soc, 0.0)
+
+
+class DpError(ValueError):
+    """A vehicle or cycle the DP cannot solve (topology, parameters)."""
+
+
+# -- the model's tables, evaluated on arrays ------------------------------------------------
+def table1d(t: Table1D, q: Array) -> Array:
+    """``Table1D`` on an array: the same interpolation and extrapolation."""
+    x = np.asarray(t.x)
+    y = np.asarray(t.y)
+    if t.extrapolation is Extrapolation.CLAMP:
+        return np.interp(q, x, y)
+    i = np.clip(np.searchsorted(x, q, side="right") - 1, 0, len(x) - 2)
+    return y[i] + (y[i + 1] - y[i]) * (q - x[i]) / (x[i + 1] - x[i])
+
+
+def _locate(axis: Array, q: Array, clamp: bool) -> tuple[NDArray[np.intp], Array]:
+    i = np.clip(np.searchsorted(axis, q, side="right") - 1, 0, len(axis) - 2)
+    f = (q - axis[i]) / (axis[i + 1] - axis[i])
+    if clamp:
+        f = np.clip(f, 0.0, 1.0)
+    return i, f
+
+
+def table2d(t: Table2D, xq: Array, yq: Array) -> Array:
+    """``Table2D`` on arrays (broadcast): the same bilinear interpolation and extrapolation."""
+    clamp = t.extrapolation is Extrapolation.CLAMP
+    z = np.asarray(t.z)
+    i, fx = _locate(np.asarray(t.x), np.asarray(xq, dtype=float), clamp)
+    j, fy = _locate(np.asarray(t.y), np.asarray(yq, dtype=float), clamp)
+    a = z[i, j] + (z[i, j + 1] - z[i, j]) * fy
+    b = z[i + 1, j] + (z[i + 1, j + 1] - z[i + 1, j]) * fy
+    return a + (b - a) * fx
+
+
+# -- the problem ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DpGrid:
+    dt_s: float = 1.0
+    soc_points: int = 241
+    soc_span: float = 0.06  # the SOC grid: soc_init +- this, inside the battery's window
+    ice_levels: int = 24  # ICE torques from 0 to full load when on
+
+
+@dataclass
+class StepOptions:
+    """Every control of one time step: its fuel, the battery's stored-energy change and the
+    electrical power (for the SOC-dependent power limits); what it is (for the report)."""
+
+    fuel_kg: Array
+    d_energy_j: Array
+    p_el_w: Array
+    gear: NDArray[np.int64]  # 0: standstill (no gear)
+    ice_on: NDArray[np.bool_]
+    t_ice_nm: Array
+    t_em_nm: Array
+    w_in_rad_s: Array
+
+
+@dataclass
+class DpResult:
+    vehicle: str
+    cycle: str
+    fuel_kg: float
+    distance_m: float
+    soc_start: float
+    soc: Array  # at each step boundary (exact, not on the grid)
+    gear: NDArray[np.int64]
+    ice_on: NDArray[np.bool_]
+    t_ice_nm: Array
+    w_in_rad_s: Array
+    fuel_density_kg_l: float
+    solve_s: float
+    grid: DpGrid = field(default_factory=DpGrid)
+
+    @property
+    def fuel_l_per_100km(self) -> float:
+        return self.fuel_kg / self.fuel_density_kg_l / (self.distance_m / 1e5)
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "vehicle": self.vehicle, "cycle": self.cycle, "method": "dynamic programming",
+            "dt_s": self.grid.dt_s, "soc_points": self.grid.soc_points,
+            "ice_levels": self.grid.ice_levels, "fuel_kg": self.fuel_kg,
+            "fuel_l_per_100km": self.fuel_l_per_100km, "distance_km": self.distance_m / 1e3,
+            "soc_start": self.soc_start, "soc_end": float(self.soc[-1]),
+            "ice_on_share": float(self.ice_on.mean()) if len(self.ice_on) else 0.0,
+            "solve_s": self.solve_s,
+        }
+
+
+class P2Problem:
+    """The quasi-static P2 of a vehicle file on a cycle, step by step (``options(k)``)."""
+
+    def __init__(self, vp: VehicleParams, cycle: Cycle, grid: DpGrid) -> None:
+        if vp.topology is not Topology.PARALLEL_P2:
+            raise DpError(f"vehicle {vp.name!r}: the DP models the parallel P2 only "
+                          f"(topology {vp.topology.value})")
+        if vp.em is None or vp.battery is None or vp.gearbox is None:
+            raise DpError(f"vehicle {vp.name!r}: a P2 needs em, battery and gearbox")
+        if grid.dt_s <= 0.0 or grid.soc_points < 3 or grid.ice_levels < 1:
+            raise DpError(f"grid {grid}: dt_s > 0, soc_points >= 3, ice_levels >= 1")
+        self.vp = vp
+        self.grid = grid
+        self.cycle = cycle
+        n = int(math.floor(cycle.duration_s / grid.dt_s + 1e-9))
+        if n < 1:
+            raise DpError(f"cycle {cycle.name!r}: shorter than one DP step ({grid.dt_s} s)")
+        t = np.arange(n + 1) * grid.dt_s
+        self.v = np.array([cycle.speed_at(float(x)) for x in t])
+        self.grade = np.array([cycle.grade_at(float(x) + 0.5 * grid.dt_s) for x in t[:-1]])
+        self.n = n
+        gb = vp.gearbox
+        self.k = np.array([r * gb.final_drive / vp.body.wheel_radius_m for r in gb.ratios])
+        self.levels = np.linspace(0.0, 1.0, grid.ice_levels)
+
+    @property
+    def distance_m(self) -> float:
+        return float(np.sum(0.5 * (self.v[1:] + self.v[:-1])) * self.grid.dt_s)
+
+    def _p_el(self, t_em: Array, w: Array) -> Array:
+        em = self.vp.em
+        assert em is not None
+        p_mech = t_em * w
+        at, aw = np.abs(t_em), np.abs(w)
+        eta_m = np.maximum(table2d(em.eff_motor, aw, at), ETA_FLOOR)
+        eta_g = np.maximum(table2d(em.eff_generator, aw, at), ETA_FLOOR)
+        return np.where(p_mech >= 0.0, p_mech / eta_m, p_mech * eta_g)
+
+    def options(self, k: int) -> StepOptions:
+        vp, dt = self.vp, self.grid.dt_s
+        b, ice, em, bat, gb = vp.body, vp.ice, vp.em, vp.battery, vp.gearbox
+        assert em is not None and bat is not None and gb is not None
+        v0, v1 = float(self.v[k]), float(self.v[k + 1])
+        vm, a = 0.5 * (v0 + v1), (v1 - v0) / dt
+        aux = bat.aux_power_w
+        if vm <= 0.0:  # standstill: no gear, the ICE off, the auxiliaries from the battery
+            return self._pack([0], [False], [0.0], [0.0], [0.0], [0.0], aux, dt, bat)
+        f_wheel = (vehicle.effective_mass_kg(b) * a + vehicle.road_load_n(
+            b, vm, float(self.grade[k])))
+        gears, ons, t_ices, t_ems, ws, fuels = [], [], [], [], [], []
+        for g in range(1, len(self.k) + 1):
+            kg = float(self.k[g - 1])
+            w = kg * vm
+            if w > min(ice.max_speed_rad_s, em.max_speed_rad_s):
+                continue
+            if g > 1 and w < gb.min_input_speed_rad_s:
+                continue  # the GB-ECU never selects it (gear 1 launches with a slipping clutch)
+            t_raw = f_wheel / kg + em.inertia_kg_m2 * kg * a
+            t_loss = (gb.loss_drive[g - 1](w, t_raw) if t_raw >= 0.0
+                      else gb.loss_coast[g - 1](w, -t_raw))
+            t_in = t_raw + t_loss
+            t_lim = em.torque_limit(w)
+            # ICE off, K0 open: the EM alone; braking beyond its limit: friction brakes
+            t_em = max(t_in, -t_lim)
+            if t_em <= t_lim:
+                gears.append(g)
+                ons.append(False)
+                t_ices.append(0.0)
+                t_ems.append(t_em)
+                ws.append(w)
+                fuels.append(0.0)
+            if w < ice.idle_speed_rad_s or w > ice.max_speed_rad_s:
+                continue
+            # ICE on, K0 closed: the crank is accelerated too; the EM takes the rest
+            t_on = t_in + ice.inertia_kg_m2 * kg * a
+            t_ice = self.levels * ice.full_load(w)
+            t_em_on = t_on - t_ice
+            ok = np.abs(t_em_on) <= t_lim
+            for ti, te in zip(t_ice[ok], t_em_on[ok], strict=True):
+                gears.append(g)
+                ons.append(True)
+                t_ices.append(float(ti))
+                t_ems.append(float(te))
+                ws.append(w)
+                fuels.append(ice.fuel_rate(w, float(ti)) * dt)
+        if not gears:
+            raise DpError(f"cycle {self.cycle.name!r} at {k * dt:.0f} s: no gear and split "
+                          f"delivers {f_wheel:.0f} N at {vm * 3.6:.1f} km/h")
+        return self._pack(gears, ons, t_ices, t_ems, ws, fuels, aux, dt, bat)
+
+    def _pack(self, gears: list[int], ons: list[bool], t_ices: list[float],
+              t_ems: list[float], ws: list[float], fuels: list[float], aux: float, dt: float,
+              bat: Any) -> StepOptions:
+        t_em = np.asarray(t_ems, dtype=float)
+        w = np.asarray(ws, dtype=float)
+        p_el = self._p_el(t_em, w) + aux
+        # Eqs. 11-12: stored power; discharging draws P/eta, charging stores eta P
+        p_st = np.where(p_el >= 0.0, -p_el / bat.eta_discharge, -bat.eta_charge * p_el)
+        return StepOptions(np.asarray(fuels, dtype=float), p_st * dt, p_el,
+                           np.asarray(gears, dtype=np.int64), np.asarray(ons, dtype=bool),
+                           np.asarray(t_ices, dtype=float), t_em, w)
+
+
+def _feasible(prob: P2Problem, o: StepOptions, soc: Array) -> NDArray[np.bool_]:
+    """(len(soc), controls): inside the battery's power limits at that SOC (Eq. 14 window)."""
+    bat = prob.vp.battery
+    assert bat is not None
+    dis = table1d(bat.discharge_power_limit, soc)[:, None]
+    chg = table1d(bat.charge_power_limit, soc)[:, None]
+    p = o.p_el_w[None, :]
+    return (p <= dis) & (-p <= chg)
+
+
+def solve(vp: VehicleParams, cycle: Cycle, grid: DpGrid | None = None) -> DpResult:
+    """The fuel-optimal controls of ``vp`` on ``cycle`` (backward recursion on the SOC grid,
+    then the forward pass from the start SOC, re-optimising each step at the exact SOC)."""
+    grid = grid or DpGrid()
+    t0 = time.perf_counter()
+    prob = P2Problem(vp, cycle, grid)
+    bat = vp.battery
+    assert bat is not None
+    e_nom = bat.energy_nom_j
+    s0 = vp.soc_init
+    lo, hi = max(bat.soc_min, s0 - grid.soc_span), min(bat.soc_max, s0 + grid.soc_span)
+    soc = np.linspace(lo, hi, grid.soc_points)
+    opts = [prob.options(k) for k in range(prob.n)]
+    # cost-to-go at each step boundary on the grid
+    j_next = terminal_cost_kg(vp, soc, s0)
+    togo = [j_next]
+    for k in range(prob.n - 1, -1, -1):
+        o = opts[k]
+        nxt = soc[:, None] + o.d_energy_j[None, :] / e_nom
+        cost = o.fuel_kg[None, :] + np.interp(nxt, soc, j_next)
+        bad = (nxt < lo) | (nxt > hi) | ~_feasible(prob, o, soc)
+        cost[bad] = INFEASIBLE_KG
+        j_next = np.minimum(cost.min(axis=1), INFEASIBLE_KG)
+        togo.append(j_next)
+    togo.reverse()
+    # forward: the best control at the exact SOC
+    s = s0
+    socs = [s]
+    fuel = 0.0
+    pick: list[int] = []
+    for k in range(prob.n):
+        o = opts[k]
+        nxt = s + o.d_energy_j / e_nom
+        cost = o.fuel_kg + np.interp(nxt, soc, togo[k + 1])
+        bad = (nxt < lo) | (nxt > hi) | ~_feasible(prob, o, np.array([s]))[0]
+        cost[bad] = INFEASIBLE_KG
+        u = int(np.argmin(cost))
+        if cost[u] >= INFEASIBLE_KG:
+            raise DpError(f"cycle {cycle.name!r} at {k * grid.dt_s:.0f} s: no feasible "
+                          f"control from SOC {s:.4f} (grid {lo:.3f}..{hi:.3f})")
+        pick.append(u)
+        fuel += float(o.fuel_kg[u])
+        s = float(nxt[u])
+        socs.append(s)
+
+    def col(name: str) -> Any:
+        return np.array([getattr(opts[k], name)[u] for k, u in enumerate(pick)])
+
+    return DpResult(vp.name, cycle.name, fuel, prob.distance_m, s0, np.array(socs),
+                    col("gear"), col("ice_on").astype(bool), col("t_ice_nm"),
+                    col("w_in_rad_s"), vp.ice.fuel_density_kg_l, time.perf_counter() - t0,
+                    grid)

@@ -1,0 +1,107 @@
+"""The dynamic-programming reference (realtime_worker/offline/dp.py): its table lookups are
+the model's, its optimum on a short cycle is the brute-force optimum over every control
+sequence, and on the NEDC it beats the rule-based HEV-ECU charge-balanced."""
+
+from __future__ import annotations
+
+import itertools
+import random
+
+import numpy as np
+import pytest
+
+from realtime_worker.io.vehicle_files import load_vehicle, vehicle_path
+from realtime_worker.model.cycles import Cycle
+from realtime_worker.model.maps import Extrapolation, Table1D, Table2D
+from realtime_worker.model.params import VehicleParams
+from realtime_worker.offline.dp import (
+    DpError,
+    DpGrid,
+    P2Problem,
+    solve,
+    table1d,
+    table2d,
+    terminal_cost_kg,
+)
+
+
+@pytest.fixture(scope="module")
+def p2() -> VehicleParams:
+    return load_vehicle(vehicle_path("golf_gte_p2"))
+
+
+@pytest.mark.parametrize("extrapolation", list(Extrapolation))
+def test_array_lookups_are_the_model_tables(p2: VehicleParams,
+                                            extrapolation: Extrapolation) -> None:
+    rng = random.Random(7)
+    f = p2.ice.fuel_rate
+    t2 = Table2D("t", f.x, f.y, f.z, extrapolation)
+    t1 = Table1D("t", p2.ice.full_load.x, p2.ice.full_load.y, extrapolation)
+    # inside, on the breakpoints and outside the axes on both sides
+    xs = [rng.uniform(f.x[0] - 50.0, f.x[-1] + 50.0) for _ in range(300)] + list(f.x)
+    ys = [rng.uniform(f.y[0] - 30.0, f.y[-1] + 30.0) for _ in range(300)] + list(f.y[:len(f.x)])
+    ys += [f.y[0]] * (len(xs) - len(ys))
+    got2 = table2d(t2, np.array(xs), np.array(ys))
+    got1 = table1d(t1, np.array(xs))
+    for x, y, g2, g1 in zip(xs, ys, got2, got1, strict=True):
+        assert g2 == pytest.approx(t2(x, y), rel=1e-12, abs=1e-15)
+        assert g1 == pytest.approx(t1(x), rel=1e-12, abs=1e-12)
+
+
+def _launch() -> Cycle:
+    """0 to 24 km/h in 4 s, then 2 s at 24 km/h (dt 1 s: six DP steps)."""
+    return Cycle("launch", [0.0, 4.0, 6.0], [0.0, 24.0 / 3.6, 24.0 / 3.6])
+
+
+def test_dp_finds_the_brute_force_optimum_of_a_short_cycle(p2: VehicleParams) -> None:
+    grid = DpGrid(dt_s=1.0, soc_points=4001, soc_span=0.004, ice_levels=4)
+    prob = P2Problem(p2, _launch(), grid)
+    opts = [prob.options(k) for k in range(prob.n)]
+    sizes = [len(o.fuel_kg) for o in opts]
+    assert np.prod(sizes) < 2e6, sizes  # small enough to try every sequence
+    bat = p2.battery
+    assert bat is not None
+    s0, e_nom = p2.soc_init, bat.energy_nom_j
+    # every sequence at its exact SOC, the objective the DP minimises: fuel + the end's cost
+    best, best_hard = np.inf, np.inf
+    for seq in itertools.product(*(range(n) for n in sizes)):
+        s, fuel, ok = s0, 0.0, True
+        for o, u in zip(opts, seq, strict=True):
+            p = o.p_el_w[u]
+            if p > bat.discharge_power_limit(s) or -p > bat.charge_power_limit(s):
+                ok = False
+                break
+            s += o.d_energy_j[u] / e_nom
+            fuel += o.fuel_kg[u]
+        if ok:
+            best = min(best, fuel + terminal_cost_kg(p2, s, s0))
+            if s >= s0:
+                best_hard = min(best_hard, fuel)
+    assert 0.0 < best <= best_hard < np.inf  # the ICE runs to give back what the launch took
+    r = solve(p2, _launch(), grid)
+    assert r.fuel_kg + terminal_cost_kg(p2, r.soc[-1], s0) == pytest.approx(best, rel=5e-3)
+    # and the optimum under the hard end condition (SOC back at its start) is the same
+    assert r.soc[-1] >= s0 - 2e-6  # the grid spacing
+    assert r.fuel_kg == pytest.approx(best_hard, rel=5e-3)
+    assert r.ice_on.any() and not r.ice_on[0]  # below idle speed in step 1: electric
+
+
+def test_dp_beats_the_rule_based_ecu_on_the_nedc(p2: VehicleParams) -> None:
+    from realtime_worker.io.cycle_files import resolve_cycle
+    from realtime_worker.offline.simulate import run_cycle
+
+    cyc = resolve_cycle("nedc")
+    r = solve(p2, cyc)
+    assert r.soc[-1] >= p2.soc_init - 1e-3  # charge-sustaining
+    rb = run_cycle(p2, resolve_cycle("nedc"), dt_s=0.01).summary
+    assert r.distance_m / 1e3 == pytest.approx(rb["distance_km"], rel=0.01)
+    assert r.fuel_l_per_100km < rb["fuel_l_per_100km_soc_corrected"]
+    # ... by a margin of the size the literature reports for rule-based strategies
+    assert r.fuel_l_per_100km > 0.7 * rb["fuel_l_per_100km_soc_corrected"]
+
+
+def test_dp_refuses_what_it_does_not_model() -> None:
+    with pytest.raises(DpError, match="parallel P2 only"):
+        solve(load_vehicle(vehicle_path("prius3_power_split")), _launch())
+    with pytest.raises(DpError, match="soc_points"):
+        solve(load_vehicle(vehicle_path("golf_gte_p2")), _launch(), DpGrid(soc_points=1))
