@@ -149,6 +149,17 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _optimal(args: argparse.Namespace) -> int:
+    from realtime_worker.offline.dp import DpGrid, format_gap, gap_report
+
+    grid = DpGrid(dt_s=args.dp_dt, soc_points=args.soc_points, ice_levels=args.ice_levels)
+    rows = gap_report(list(args.vehicles), list(args.cycles), Path(args.out), dt_s=args.dt,
+                      grid=grid, plots=not args.no_plots)
+    print(format_gap(rows))
+    print(f"results in {args.out}/ (optimal.json, optimal.md, optimal_soc.png)")
+    return 0
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from realtime_worker.offline.simulate import format_summary, simulate
 
@@ -207,6 +218,24 @@ def main(argv: list[str] | None = None) -> int:
     cmp_.add_argument("--no-plots", action="store_true")
     cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
     cmp_.set_defaults(func=_compare)
+    opt = sub.add_parser(
+        "optimal", help="the fuel-optimal operation by dynamic programming beside the "
+        "rule-based HEV-ECU: the gap table and the SOC trajectories (parallel P2)",
+        epilog="realtime_worker/offline/dp.py describes the DP's model")
+    opt.add_argument("--vehicles", nargs="+", default=["golf_gte_p2"],
+                     help="library names or YAML paths (default golf_gte_p2)")
+    opt.add_argument("--cycles", nargs="+", default=["nedc", "wltc_class3b"],
+                     help="library or uploaded cycles, slices as name@t0:t1 "
+                     "(default nedc wltc_class3b)")
+    opt.add_argument("--out", required=True, help="output folder")
+    opt.add_argument("--dt", type=float, default=0.001,
+                     help="the rule-based forward model's step in s (default 0.001)")
+    opt.add_argument("--dp-dt", type=float, default=1.0, help="the DP's step (default 1 s)")
+    opt.add_argument("--soc-points", type=int, default=241, help="SOC grid (default 241)")
+    opt.add_argument("--ice-levels", type=int, default=24,
+                     help="ICE torques from 0 to full load (default 24)")
+    opt.add_argument("--no-plots", action="store_true")
+    opt.set_defaults(func=_optimal)
     st = sub.add_parser("study", help="a design study: many offline runs on Dask distributed",
                         epilog="the study file format: realtime_worker/offline/study.py, "
                         "docs/studies.md")

@@ -23,9 +23,11 @@ Pure numpy; ``solve`` of the NEDC takes seconds.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -311,3 +313,86 @@ def solve(vp: VehicleParams, cycle: Cycle, grid: DpGrid | None = None) -> DpResu
                     col("gear"), col("ice_on").astype(bool), col("t_ice_nm"),
                     col("w_in_rad_s"), vp.ice.fuel_density_kg_l, time.perf_counter() - t0,
                     grid)
+
+
+# -- the report: DP beside the rule-based HEV-ECU ---------------------------------------------
+def gap_report(vehicles: list[str], cycles: list[str], out_dir: Path, dt_s: float = 0.001,
+               grid: DpGrid | None = None, plots: bool = True) -> list[dict[str, Any]]:
+    """The ``optimal`` command: per vehicle and cycle the DP's fuel and the rule-based ECU's
+    (the forward model at ``dt_s``, raw and SOC-corrected), the gap in %, in ``optimal.json``
+    / ``optimal.md``, and the SOC trajectories of both in ``optimal_soc.png``."""
+    from realtime_worker.contract.runspec import parse_spec
+    from realtime_worker.io.cycle_files import resolve_cycle
+    from realtime_worker.io.vehicle_files import load_vehicle, vehicle_path
+    from realtime_worker.model.channels import CHANNEL_INDEX
+    from realtime_worker.offline.simulate import run_cycle
+
+    rows: list[dict[str, Any]] = []
+    traces: list[tuple[str, Array, Array, Array, Array]] = []
+    it, isoc = CHANNEL_INDEX["time_s"], CHANNEL_INDEX["soc"]
+    for name in vehicles:
+        path = Path(name) if Path(name).is_file() else vehicle_path(name)
+        vp = load_vehicle(path)
+        for cyc_name in cycles:
+            spec = parse_spec({"cycle": cyc_name, "vehicle": vp.name}, "optimal")
+            r = solve(vp, resolve_cycle(spec.cycle_name, spec.cycle_slice, None), grid)
+            rb = run_cycle(vp, resolve_cycle(spec.cycle_name, spec.cycle_slice, None), dt_s,
+                           10.0)
+            s = rb.summary
+            corr = s["fuel_l_per_100km_soc_corrected"]
+            rows.append({
+                **r.summary(),
+                "rule_based_l_per_100km": s["fuel_l_per_100km"],
+                "rule_based_l_per_100km_soc_corrected": corr,
+                "rule_based_soc_end": s["soc_end"],
+                "rule_based_dt_s": dt_s,
+                "gap_pct": (100.0 * (corr / r.fuel_l_per_100km - 1.0)
+                            if corr is not None else None),
+            })
+            t_dp = np.arange(len(r.soc)) * r.grid.dt_s
+            t_rb = np.array([row[it] for row in rb.rows])
+            soc_rb = np.array([row[isoc] for row in rb.rows])
+            traces.append((f"{vp.name} on {cyc_name}", t_dp, r.soc, t_rb, soc_rb))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "optimal.json").write_text(json.dumps(rows, indent=2) + "\n")
+    (out_dir / "optimal.md").write_text(format_gap(rows) + "\n")
+    if plots:
+        _plot_soc(out_dir / "optimal_soc.png", traces)
+    return rows
+
+
+def format_gap(rows: list[dict[str, Any]]) -> str:
+    lines = ["| vehicle | cycle | DP l/100 km | DP SOC end | rule-based l/100 km | "
+             "SOC-corr. | its SOC end | rule-based over DP |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        gap = r["gap_pct"]
+        corr = r["rule_based_l_per_100km_soc_corrected"]
+        lines.append(
+            f"| {r['vehicle']} | {r['cycle']} | {r['fuel_l_per_100km']:.2f} | "
+            f"{r['soc_end']:.3f} (from {r['soc_start']:.3f}) | "
+            f"{r['rule_based_l_per_100km']:.2f} | "
+            f"{'-' if corr is None else f'{corr:.2f}'} | {r['rule_based_soc_end']:.3f} | "
+            f"{'-' if gap is None else f'{gap:+.1f} %'} |")
+    return "\n".join(lines)
+
+
+def _plot_soc(path: Path, traces: list[tuple[str, Array, Array, Array, Array]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(traces), 1, figsize=(10, 3.2 * len(traces)), squeeze=False)
+    for ax, (label, t_dp, soc_dp, t_rb, soc_rb) in zip(axes[:, 0], traces, strict=True):
+        ax.plot(t_rb, soc_rb, label="rule-based HEV-ECU (forward model)", lw=1.0)
+        ax.plot(t_dp, soc_dp, label="dynamic programming (optimum)", lw=1.0)
+        ax.axhline(soc_dp[0], color="0.6", lw=0.6, ls="--")
+        ax.set_title(label)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("SOC [-]")
+        ax.legend(loc="best", fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

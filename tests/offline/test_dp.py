@@ -5,7 +5,11 @@ sequence, and on the NEDC it beats the rule-based HEV-ECU charge-balanced."""
 from __future__ import annotations
 
 import itertools
+import json
 import random
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,6 +27,8 @@ from realtime_worker.offline.dp import (
     table2d,
     terminal_cost_kg,
 )
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -105,3 +111,21 @@ def test_dp_refuses_what_it_does_not_model() -> None:
         solve(load_vehicle(vehicle_path("prius3_power_split")), _launch())
     with pytest.raises(DpError, match="soc_points"):
         solve(load_vehicle(vehicle_path("golf_gte_p2")), _launch(), DpGrid(soc_points=1))
+
+
+def test_optimal_cli_writes_the_gap_table_and_the_soc_plot(tmp_path: Path) -> None:
+    out = tmp_path / "opt"
+    r = subprocess.run([sys.executable, "-m", "realtime_worker", "optimal", "--cycles",
+                        "nedc@0:195", "--dt", "0.01", "--out", str(out)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads((out / "optimal.json").read_text())
+    assert [(x["vehicle"], x["cycle"]) for x in rows] == [("golf_gte_p2", "nedc@0:195")]
+    assert rows[0]["gap_pct"] is not None and "rule-based over DP" in r.stdout
+    assert (out / "optimal_soc.png").stat().st_size > 10_000
+    bad = subprocess.run([sys.executable, "-m", "realtime_worker", "optimal", "--vehicles",
+                          "qashqai_epower_series", "--cycles", "nedc@0:60", "--out",
+                          str(tmp_path / "x")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert bad.returncode == 2 and "parallel P2 only" in bad.stderr
+    assert "Traceback" not in bad.stderr
