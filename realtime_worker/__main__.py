@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     cmp_.set_defaults(func=_compare)
     opt = sub.add_parser(
         "optimal", help="the fuel-optimal operation by dynamic programming beside the "
-        "rule-based HEV-ECU: the gap table and the SOC trajectories (parallel P2)",
+        "rule-based HEV-ECU: the gap table, the SOC trajectories (parallel P2, power split)",
         epilog="realtime_worker/offline/dp.py describes the DP's model")
     opt.add_argument("--vehicles", nargs="+", default=["golf_gte_p2"],
                      help="library names or YAML paths (default golf_gte_p2)")
@@ -232,8 +232,8 @@ def main(argv: list[str] | None = None) -> int:
                      help="the rule-based forward model's step in s (default 0.001)")
     opt.add_argument("--dp-dt", type=float, default=1.0, help="the DP's step (default 1 s)")
     opt.add_argument("--soc-points", type=int, default=241, help="SOC grid (default 241)")
-    opt.add_argument("--ice-levels", type=int, default=24,
-                     help="ICE torques from 0 to full load (default 24)")
+    opt.add_argument("--ice-levels", type=int, default=40,
+                     help="ICE torques from 0 to full load (default 40)")
     opt.add_argument("--no-plots", action="store_true")
     opt.set_defaults(func=_optimal)
     st = sub.add_parser("study", help="a design study: many offline runs on Dask distributed",

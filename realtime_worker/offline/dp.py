@@ -1,4 +1,5 @@
-"""Dynamic programming: the fuel-optimal operation of a parallel P2 hybrid on a known cycle.
+"""Dynamic programming: the fuel-optimal operation of a hybrid on a known cycle (the parallel
+P2 and the power split).
 
 The reference the rule-based HEV-ECU is measured against (issue 16, part 3; the method of
 Sundstroem & Guzzella's generic DP function, written here from the textbook recursion): a
@@ -7,8 +8,10 @@ quasi-static backward model built from the same vehicle file and maps as the for
 * time steps of ``dt_s`` (1 s): the cycle gives the mean speed and the acceleration of each
   step, Eqs. 1-6 the force at the wheels, the gear its input speed ``w = k_g v`` and torque
   (the gearbox loss maps, the input shaft's and, with K0 closed, the crank's inertia);
-* the state: SOC on a grid (``soc_points`` over ``soc_init +- soc_span``, inside the battery
-  window), the cost-to-go interpolated linearly between grid points;
+  (the power split: ``SplitProblem``, the planetary's kinematics and torque shares instead of
+  the gears);
+* the state: SOC on a grid (``soc_points`` over the start +- ``energy_span_j`` of stored
+  energy, inside the battery's window), the cost-to-go interpolated linearly between grid points;
 * the controls of each step: the gear, and the ICE off (K0 open, the EM alone; braking beyond
   the EM's limit goes to the friction brakes) or on at one of ``ice_levels`` torques from 0 to
   full load, the EM taking the rest (its torque limit and loss maps, the battery's power
@@ -37,7 +40,7 @@ from realtime_worker.model import vehicle
 from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.em import ETA_FLOOR
 from realtime_worker.model.maps import Extrapolation, Table1D, Table2D
-from realtime_worker.model.params import Topology, VehicleParams
+from realtime_worker.model.params import EmParams, Topology, VehicleParams
 
 Array = NDArray[np.float64]
 # cost of an infeasible choice (finite, so that interpolating the cost-to-go stays defined)
@@ -56,6 +59,11 @@ def terminal_cost_kg(vp: VehicleParams, soc: Any, soc_start: float) -> Any:
     per_soc = (FINAL_SOC_PENALTY * vp.battery.energy_nom_j
                / (PENALTY_CHAIN_EFFICIENCY * vp.ice.fuel_lhv_j_kg))
     return per_soc * np.maximum(soc_start - soc, 0.0)
+
+
+# Braking with the ICE off: the machine recovers this share of what it could (the friction
+# brakes the rest), so that a SOC-dependent charge limit below the machine's leaves a choice
+REGEN_SHARES = np.linspace(0.0, 1.0, 11)
 
 
 class DpError(ValueError):
@@ -97,8 +105,10 @@ def table2d(t: Table2D, xq: Array, yq: Array) -> Array:
 class DpGrid:
     dt_s: float = 1.0
     soc_points: int = 241
-    soc_span: float = 0.06  # the SOC grid: soc_init +- this, inside the battery's window
-    ice_levels: int = 24  # ICE torques from 0 to full load when on
+    # the SOC grid: the start +- this much stored energy, inside the battery's window (the
+    # same room for a large and a small battery: +-0.06 SOC of the Golf GTE's 8.7 kWh)
+    energy_span_j: float = 2.0e6
+    ice_levels: int = 40  # ICE torques from 0 to full load (power split: line points)
 
 
 @dataclass
@@ -112,8 +122,8 @@ class StepOptions:
     gear: NDArray[np.int64]  # 0: standstill (no gear)
     ice_on: NDArray[np.bool_]
     t_ice_nm: Array
-    t_em_nm: Array
-    w_in_rad_s: Array
+    t_em_nm: Array  # the EM (P2) / MG2 (power split)
+    w_in_rad_s: Array  # the gearbox input (P2) / the ICE (power split)
 
 
 @dataclass
@@ -148,15 +158,12 @@ class DpResult:
         }
 
 
-class P2Problem:
-    """The quasi-static P2 of a vehicle file on a cycle, step by step (``options(k)``)."""
+class _Problem:
+    """A cycle sampled at the DP's steps and the bookkeeping every topology shares."""
 
     def __init__(self, vp: VehicleParams, cycle: Cycle, grid: DpGrid) -> None:
-        if vp.topology is not Topology.PARALLEL_P2:
-            raise DpError(f"vehicle {vp.name!r}: the DP models the parallel P2 only "
-                          f"(topology {vp.topology.value})")
-        if vp.em is None or vp.battery is None or vp.gearbox is None:
-            raise DpError(f"vehicle {vp.name!r}: a P2 needs em, battery and gearbox")
+        if vp.battery is None:
+            raise DpError(f"vehicle {vp.name!r}: no traction battery")
         if grid.dt_s <= 0.0 or grid.soc_points < 3 or grid.ice_levels < 1:
             raise DpError(f"grid {grid}: dt_s > 0, soc_points >= 3, ice_levels >= 1")
         self.vp = vp
@@ -169,34 +176,67 @@ class P2Problem:
         self.v = np.array([cycle.speed_at(float(x)) for x in t])
         self.grade = np.array([cycle.grade_at(float(x) + 0.5 * grid.dt_s) for x in t[:-1]])
         self.n = n
-        gb = vp.gearbox
-        self.k = np.array([r * gb.final_drive / vp.body.wheel_radius_m for r in gb.ratios])
-        self.levels = np.linspace(0.0, 1.0, grid.ice_levels)
 
     @property
     def distance_m(self) -> float:
         return float(np.sum(0.5 * (self.v[1:] + self.v[:-1])) * self.grid.dt_s)
 
-    def _p_el(self, t_em: Array, w: Array) -> Array:
-        em = self.vp.em
-        assert em is not None
-        p_mech = t_em * w
-        at, aw = np.abs(t_em), np.abs(w)
-        eta_m = np.maximum(table2d(em.eff_motor, aw, at), ETA_FLOOR)
-        eta_g = np.maximum(table2d(em.eff_generator, aw, at), ETA_FLOOR)
-        return np.where(p_mech >= 0.0, p_mech / eta_m, p_mech * eta_g)
+    def options(self, k: int) -> StepOptions:
+        raise NotImplementedError
+
+    def _motion(self, k: int) -> tuple[float, float, float]:
+        """(mean speed, acceleration, force at the wheels) of step ``k``."""
+        b, dt = self.vp.body, self.grid.dt_s
+        v0, v1 = float(self.v[k]), float(self.v[k + 1])
+        vm, a = 0.5 * (v0 + v1), (v1 - v0) / dt
+        return vm, a, (vehicle.effective_mass_kg(b) * a
+                       + vehicle.road_load_n(b, vm, float(self.grade[k])))
+
+    def _standstill(self) -> StepOptions:
+        """No motion: no gear, the ICE off, the auxiliaries from the battery."""
+        return self._pack([0], [False], [0.0], [0.0], [0.0], [0.0], np.zeros(1))
+
+    def _pack(self, gears: list[int], ons: list[bool], t_ices: list[float],
+              t_ems: list[float], ws: list[float], fuels: list[float], p_el: Array
+              ) -> StepOptions:
+        bat = self.vp.battery
+        assert bat is not None
+        p_el = p_el + bat.aux_power_w
+        # Eqs. 11-12: stored power; discharging draws P/eta, charging stores eta P
+        p_st = np.where(p_el >= 0.0, -p_el / bat.eta_discharge, -bat.eta_charge * p_el)
+        return StepOptions(np.asarray(fuels, dtype=float), p_st * self.grid.dt_s, p_el,
+                           np.asarray(gears, dtype=np.int64), np.asarray(ons, dtype=bool),
+                           np.asarray(t_ices, dtype=float), np.asarray(t_ems, dtype=float),
+                           np.asarray(ws, dtype=float))
+
+
+def p_el_w(em: EmParams, t_nm: Array, w_rad_s: Array) -> Array:
+    """``em.electrical_power_w`` on arrays (motoring positive, generating negative)."""
+    p_mech = t_nm * w_rad_s
+    at, aw = np.abs(t_nm), np.abs(w_rad_s)
+    eta_m = np.maximum(table2d(em.eff_motor, aw, at), ETA_FLOOR)
+    eta_g = np.maximum(table2d(em.eff_generator, aw, at), ETA_FLOOR)
+    return np.where(p_mech >= 0.0, p_mech / eta_m, p_mech * eta_g)
+
+
+class P2Problem(_Problem):
+    """The quasi-static P2 of a vehicle file on a cycle, step by step (``options(k)``)."""
+
+    def __init__(self, vp: VehicleParams, cycle: Cycle, grid: DpGrid) -> None:
+        if vp.em is None or vp.gearbox is None:
+            raise DpError(f"vehicle {vp.name!r}: a P2 needs em, battery and gearbox")
+        super().__init__(vp, cycle, grid)
+        gb = vp.gearbox
+        self.k = np.array([r * gb.final_drive / vp.body.wheel_radius_m for r in gb.ratios])
+        self.levels = np.linspace(0.0, 1.0, grid.ice_levels)
 
     def options(self, k: int) -> StepOptions:
         vp, dt = self.vp, self.grid.dt_s
-        b, ice, em, bat, gb = vp.body, vp.ice, vp.em, vp.battery, vp.gearbox
-        assert em is not None and bat is not None and gb is not None
-        v0, v1 = float(self.v[k]), float(self.v[k + 1])
-        vm, a = 0.5 * (v0 + v1), (v1 - v0) / dt
-        aux = bat.aux_power_w
-        if vm <= 0.0:  # standstill: no gear, the ICE off, the auxiliaries from the battery
-            return self._pack([0], [False], [0.0], [0.0], [0.0], [0.0], aux, dt, bat)
-        f_wheel = (vehicle.effective_mass_kg(b) * a + vehicle.road_load_n(
-            b, vm, float(self.grade[k])))
+        ice, em, gb = vp.ice, vp.em, vp.gearbox
+        assert em is not None and gb is not None
+        vm, a, f_wheel = self._motion(k)
+        if vm <= 0.0:
+            return self._standstill()
         gears, ons, t_ices, t_ems, ws, fuels = [], [], [], [], [], []
         for g in range(1, len(self.k) + 1):
             kg = float(self.k[g - 1])
@@ -210,15 +250,17 @@ class P2Problem:
                       else gb.loss_coast[g - 1](w, -t_raw))
             t_in = t_raw + t_loss
             t_lim = em.torque_limit(w)
-            # ICE off, K0 open: the EM alone; braking beyond its limit: friction brakes
+            # ICE off, K0 open: the EM alone; braking: a share of the most it can recover,
+            # the friction brakes the rest
             t_em = max(t_in, -t_lim)
             if t_em <= t_lim:
-                gears.append(g)
-                ons.append(False)
-                t_ices.append(0.0)
-                t_ems.append(t_em)
-                ws.append(w)
-                fuels.append(0.0)
+                for t in (REGEN_SHARES * t_em if t_em < 0.0 else (t_em,)):
+                    gears.append(g)
+                    ons.append(False)
+                    t_ices.append(0.0)
+                    t_ems.append(float(t))
+                    ws.append(w)
+                    fuels.append(0.0)
             if w < ice.idle_speed_rad_s or w > ice.max_speed_rad_s:
                 continue
             # ICE on, K0 closed: the crank is accelerated too; the EM takes the rest
@@ -236,22 +278,104 @@ class P2Problem:
         if not gears:
             raise DpError(f"cycle {self.cycle.name!r} at {k * dt:.0f} s: no gear and split "
                           f"delivers {f_wheel:.0f} N at {vm * 3.6:.1f} km/h")
-        return self._pack(gears, ons, t_ices, t_ems, ws, fuels, aux, dt, bat)
-
-    def _pack(self, gears: list[int], ons: list[bool], t_ices: list[float],
-              t_ems: list[float], ws: list[float], fuels: list[float], aux: float, dt: float,
-              bat: Any) -> StepOptions:
-        t_em = np.asarray(t_ems, dtype=float)
-        w = np.asarray(ws, dtype=float)
-        p_el = self._p_el(t_em, w) + aux
-        # Eqs. 11-12: stored power; discharging draws P/eta, charging stores eta P
-        p_st = np.where(p_el >= 0.0, -p_el / bat.eta_discharge, -bat.eta_charge * p_el)
-        return StepOptions(np.asarray(fuels, dtype=float), p_st * dt, p_el,
-                           np.asarray(gears, dtype=np.int64), np.asarray(ons, dtype=bool),
-                           np.asarray(t_ices, dtype=float), t_em, w)
+        return self._pack(gears, ons, t_ices, t_ems, ws, fuels,
+                          p_el_w(em, np.asarray(t_ems), np.asarray(ws)))
 
 
-def _feasible(prob: P2Problem, o: StepOptions, soc: Array) -> NDArray[np.bool_]:
+class SplitProblem(_Problem):
+    """The quasi-static input power split: ICE on the carrier, MG1 on the sun, the ring with
+    MG2 to the wheels (Willis: w_sun = a w_carrier - b w_ring; the sun reacts
+    rho / (1 + rho) of the ICE torque, the ring gets 1 / (1 + rho)). The ICE off (the sun
+    turns freely, within MG1's speed limit; MG2 alone) or on at one of ``ice_levels`` points of
+    its optimal line (model/ice_lines.py: the speed shifting the planetary allows); MG2 takes
+    the rest of the ring torque, both machines within their torque limits and loss maps. The
+    ring and MG2 inertias are accelerated with the vehicle."""
+
+    def __init__(self, vp: VehicleParams, cycle: Cycle, grid: DpGrid) -> None:
+        if vp.em is None or vp.mg1 is None or vp.planetary is None:
+            raise DpError(f"vehicle {vp.name!r}: a power split needs em (MG2), mg1 and "
+                          "planetary")
+        super().__init__(vp, cycle, grid)
+        from realtime_worker.model.ice_lines import optimal_line
+        from realtime_worker.model.planetary import torque_shares, willis_coefficients
+
+        self.pl = vp.planetary
+        self.willis = willis_coefficients(self.pl)
+        self.shares = torque_shares(self.pl)
+        line = optimal_line(vp.ice, max(grid.ice_levels, 2))
+        self.line_w = np.array([w for _, w, _ in line])
+        self.line_t = np.array([t for _, _, t in line])
+
+    def options(self, k: int) -> StepOptions:
+        vp, dt, pl = self.vp, self.grid.dt_s, self.pl
+        ice, mg2, mg1 = vp.ice, vp.em, vp.mg1
+        assert mg2 is not None and mg1 is not None
+        vm, a, f_wheel = self._motion(k)
+        if vm <= 0.0:
+            return self._standstill()
+        r = vp.body.wheel_radius_m
+        w_r = pl.final_drive * vm / r
+        w2 = pl.mg2_ratio * w_r
+        if w2 > mg2.max_speed_rad_s:
+            raise DpError(f"cycle {self.cycle.name!r} at {k * dt:.0f} s: MG2 over its "
+                          f"speed limit at {vm * 3.6:.1f} km/h")
+        j_ring = pl.ring_inertia_kg_m2 + mg2.inertia_kg_m2 * pl.mg2_ratio ** 2
+        t_ring = f_wheel * r / pl.final_drive + j_ring * pl.final_drive * a / r
+        t2_lim = mg2.torque_limit(w2)
+        ca, cb = self.willis
+        sun_share, ring_share = self.shares
+        ons, t_ices, w_ices, t1s, w1s, t2s, fuels = [], [], [], [], [], [], []
+        # ICE off: the sun turns freely (MG1 without torque), MG2 alone; braking: a share of
+        # the most it can recover, the friction brakes the rest
+        w_sun_off = -cb * w_r
+        t2 = max(t_ring / pl.mg2_ratio, -t2_lim)
+        if abs(w_sun_off) <= mg1.max_speed_rad_s and t2 <= t2_lim:
+            for t in (REGEN_SHARES * t2 if t2 < 0.0 else (t2,)):
+                ons.append(False)
+                t_ices.append(0.0)
+                w_ices.append(0.0)
+                t1s.append(0.0)
+                w1s.append(w_sun_off)
+                t2s.append(float(t))
+                fuels.append(0.0)
+        # ICE on at its optimal line
+        w_sun = ca * self.line_w - cb * w_r
+        t1 = -sun_share * self.line_t
+        t2_on = (t_ring - ring_share * self.line_t) / pl.mg2_ratio
+        t1_lim = table1d(mg1.torque_limit, np.abs(w_sun))
+        ok = ((np.abs(w_sun) <= mg1.max_speed_rad_s) & (np.abs(t1) <= t1_lim)
+              & (np.abs(t2_on) <= t2_lim))
+        for i in np.flatnonzero(ok):
+            ons.append(True)
+            t_ices.append(float(self.line_t[i]))
+            w_ices.append(float(self.line_w[i]))
+            t1s.append(float(t1[i]))
+            w1s.append(float(w_sun[i]))
+            t2s.append(float(t2_on[i]))
+            fuels.append(ice.fuel_rate(float(self.line_w[i]), float(self.line_t[i])) * dt)
+        if not ons:
+            raise DpError(f"cycle {self.cycle.name!r} at {k * dt:.0f} s: no operating point "
+                          f"delivers {f_wheel:.0f} N at {vm * 3.6:.1f} km/h")
+        p_el = (p_el_w(mg1, np.asarray(t1s), np.asarray(w1s))
+                + p_el_w(mg2, np.asarray(t2s), np.full(len(t2s), w2)))
+        return self._pack([0] * len(ons), ons, t_ices, t2s, w_ices, fuels, p_el)
+
+
+PROBLEMS: dict[Topology, type[_Problem]] = {
+    Topology.PARALLEL_P2: P2Problem,
+    Topology.POWER_SPLIT: SplitProblem,
+}
+
+
+def problem(vp: VehicleParams, cycle: Cycle, grid: DpGrid) -> _Problem:
+    cls = PROBLEMS.get(vp.topology)
+    if cls is None:
+        raise DpError(f"vehicle {vp.name!r}: the DP models the parallel P2 and the power "
+                      f"split only (topology {vp.topology.value})")
+    return cls(vp, cycle, grid)
+
+
+def _feasible(prob: _Problem, o: StepOptions, soc: Array) -> NDArray[np.bool_]:
     """(len(soc), controls): inside the battery's power limits at that SOC (Eq. 14 window)."""
     bat = prob.vp.battery
     assert bat is not None
@@ -266,12 +390,13 @@ def solve(vp: VehicleParams, cycle: Cycle, grid: DpGrid | None = None) -> DpResu
     then the forward pass from the start SOC, re-optimising each step at the exact SOC)."""
     grid = grid or DpGrid()
     t0 = time.perf_counter()
-    prob = P2Problem(vp, cycle, grid)
+    prob = problem(vp, cycle, grid)
     bat = vp.battery
     assert bat is not None
     e_nom = bat.energy_nom_j
     s0 = vp.soc_init
-    lo, hi = max(bat.soc_min, s0 - grid.soc_span), min(bat.soc_max, s0 + grid.soc_span)
+    span = grid.energy_span_j / e_nom
+    lo, hi = max(bat.soc_min, s0 - span), min(bat.soc_max, s0 + span)
     soc = np.linspace(lo, hi, grid.soc_points)
     opts = [prob.options(k) for k in range(prob.n)]
     # cost-to-go at each step boundary on the grid

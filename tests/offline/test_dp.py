@@ -21,7 +21,7 @@ from realtime_worker.model.params import VehicleParams
 from realtime_worker.offline.dp import (
     DpError,
     DpGrid,
-    P2Problem,
+    problem,
     solve,
     table1d,
     table2d,
@@ -59,9 +59,11 @@ def _launch() -> Cycle:
     return Cycle("launch", [0.0, 4.0, 6.0], [0.0, 24.0 / 3.6, 24.0 / 3.6])
 
 
-def test_dp_finds_the_brute_force_optimum_of_a_short_cycle(p2: VehicleParams) -> None:
-    grid = DpGrid(dt_s=1.0, soc_points=4001, soc_span=0.004, ice_levels=4)
-    prob = P2Problem(p2, _launch(), grid)
+@pytest.mark.parametrize("name", ["golf_gte_p2", "prius3_power_split"])
+def test_dp_finds_the_brute_force_optimum_of_a_short_cycle(name: str) -> None:
+    p2 = load_vehicle(vehicle_path(name))
+    grid = DpGrid(dt_s=1.0, soc_points=4001, energy_span_j=1.25e5, ice_levels=4)
+    prob = problem(p2, _launch(), grid)
     opts = [prob.options(k) for k in range(prob.n)]
     sizes = [len(o.fuel_kg) for o in opts]
     assert np.prod(sizes) < 2e6, sizes  # small enough to try every sequence
@@ -87,18 +89,24 @@ def test_dp_finds_the_brute_force_optimum_of_a_short_cycle(p2: VehicleParams) ->
     r = solve(p2, _launch(), grid)
     assert r.fuel_kg + terminal_cost_kg(p2, r.soc[-1], s0) == pytest.approx(best, rel=5e-3)
     # and the optimum under the hard end condition (SOC back at its start) is the same
-    assert r.soc[-1] >= s0 - 2e-6  # the grid spacing
+    assert r.soc[-1] >= s0 - 1e-5  # the grid spacing
     assert r.fuel_kg == pytest.approx(best_hard, rel=5e-3)
-    assert r.ice_on.any() and not r.ice_on[0]  # below idle speed in step 1: electric
+    assert r.ice_on.any()
 
 
-def test_dp_beats_the_rule_based_ecu_on_the_nedc(p2: VehicleParams) -> None:
+@pytest.mark.parametrize("name", ["golf_gte_p2", "prius3_power_split"])
+def test_dp_beats_the_rule_based_ecu_on_the_nedc(name: str) -> None:
     from realtime_worker.io.cycle_files import resolve_cycle
     from realtime_worker.offline.simulate import run_cycle
 
+    p2 = load_vehicle(vehicle_path(name))
     cyc = resolve_cycle("nedc")
     r = solve(p2, cyc)
     assert r.soc[-1] >= p2.soc_init - 1e-3  # charge-sustaining
+    bat = p2.battery
+    assert bat is not None  # ... and within 1 % of the fuel energy above the start
+    assert ((r.soc[-1] - p2.soc_init) * bat.energy_nom_j
+            <= 0.01 * r.fuel_kg * p2.ice.fuel_lhv_j_kg)
     rb = run_cycle(p2, resolve_cycle("nedc"), dt_s=0.01).summary
     assert r.distance_m / 1e3 == pytest.approx(rb["distance_km"], rel=0.01)
     assert r.fuel_l_per_100km < rb["fuel_l_per_100km_soc_corrected"]
@@ -107,8 +115,8 @@ def test_dp_beats_the_rule_based_ecu_on_the_nedc(p2: VehicleParams) -> None:
 
 
 def test_dp_refuses_what_it_does_not_model() -> None:
-    with pytest.raises(DpError, match="parallel P2 only"):
-        solve(load_vehicle(vehicle_path("prius3_power_split")), _launch())
+    with pytest.raises(DpError, match="parallel P2 and the power split only"):
+        solve(load_vehicle(vehicle_path("qashqai_epower_series")), _launch())
     with pytest.raises(DpError, match="soc_points"):
         solve(load_vehicle(vehicle_path("golf_gte_p2")), _launch(), DpGrid(soc_points=1))
 
@@ -127,5 +135,5 @@ def test_optimal_cli_writes_the_gap_table_and_the_soc_plot(tmp_path: Path) -> No
                           "qashqai_epower_series", "--cycles", "nedc@0:60", "--out",
                           str(tmp_path / "x")], cwd=ROOT, capture_output=True, text=True,
                          timeout=300)
-    assert bad.returncode == 2 and "parallel P2 only" in bad.stderr
+    assert bad.returncode == 2 and "power split only" in bad.stderr
     assert "Traceback" not in bad.stderr
