@@ -274,6 +274,12 @@ class StrategyCfg(_Strict):
         float, Field(ge=5.0, le=250.0, strict=True, allow_inf_nan=False)] | None = None
     # series hybrid: 0 = load following; > 0 = thermostat at this ICE power (model/series.py)
     genset_thermostat_power_w: Annotated[float, Field(ge=0, le=150e3)] = 0.0
+    # parallel P2: the rule-based modes, or the ECMS (model/hev_ecu.py) with its equivalence
+    # factor s = ecms_equivalence_factor + ecms_soc_gain (soc_target - effective SOC)
+    energy_management: Literal["rule_based", "ecms"] = "rule_based"
+    ecms_equivalence_factor: Annotated[float, Field(ge=0.5, le=10.0)] = 3.0
+    ecms_soc_gain: Annotated[float, Field(ge=0.0, le=500.0)] = 60.0
+    ecms_start_margin_w: Annotated[float, Field(ge=0.0, le=50e3)] = 2000.0
 
     @model_validator(mode="after")
     def _hyst(self) -> StrategyCfg:
@@ -449,6 +455,10 @@ def strategy_params(c: StrategyCfg) -> StrategyParams:
         cat_heating_ice_torque_max_nm=(math.inf if c.cat_heating_ice_torque_max_nm is None
                                        else c.cat_heating_ice_torque_max_nm),
         genset_thermostat_power_w=c.genset_thermostat_power_w,
+        energy_management=c.energy_management,
+        ecms_equivalence_factor=c.ecms_equivalence_factor,
+        ecms_soc_gain=c.ecms_soc_gain,
+        ecms_start_margin_w=c.ecms_start_margin_w,
     )
 
 

@@ -53,6 +53,9 @@ LOAD_INCREASE_MIN_SPEED_RAD_S = 1.0  # floor of the speed in the load-increase p
 SOC_CONTROL_GAIN_UNIT = 0.01  # StrategyParams.soc_control_gain_w is per 1 % SOC deficit
 BOOST_MIN_GAP_NM = 1.0  # torque gaps below this are rounding, not a boost demand
 ICE_SYNC_TAU_S = 0.15  # the just-fired ICE is brought to EM speed in about this time
+# ECMS: candidate ICE torques from 0 to the limit
+ECMS_ICE_TORQUES = 17
+ECMS = "ecms"  # StrategyParams.energy_management
 # conventional ECU: ICE torque request while braking (overrun, fuel cut) ...
 CONVENTIONAL_BRAKE_TORQUE_NM = -1.0
 # ... and the lowest speed the alternator load is computed at (no division near zero)
@@ -109,6 +112,7 @@ class IceOnReason(IntFlag):
     MIN_ON_TIME = 32  # recently started: kept on to avoid toggling
     CONVENTIONAL = 64  # no electric drive in this topology
     WARM_UP = 128  # coolant below StrategyParams.e_drive_min_coolant_temp_k
+    ECMS = 256  # the ECMS: the ICE on costs less equivalent fuel than electric driving
 
 
 class EcuOutput:
@@ -256,15 +260,25 @@ class HevEcu:
             self._standby(o)
         else:
             self.charge_active = False
-            o.reasons = self._ice_on_reasons(f_drive_dem_n * v_mps, v_mps, t_in_dem, ice,
-                                             w_em, soc, soc_eff, ice_running, t_mot_max)
+            ecms = s.energy_management == ECMS
+            if ecms:
+                o.reasons = self._ecms_reasons(t_in_dem, ice, w_em, soc, soc_eff, bat,
+                                               ice_running, t_mot_max, t_gen_max)
+            else:
+                o.reasons = self._ice_on_reasons(f_drive_dem_n * v_mps, v_mps, t_in_dem, ice,
+                                                 w_em, soc, soc_eff, ice_running, t_mot_max)
             if not o.reasons:
                 self._electric(o, t_in_dem, t_mot_max)
             elif not (ice_running and k0_locked):
                 self._ice_start(o, t_in_dem, ice, w_ice, w_em, ice_running, t_mot_max,
                                 t_gen_max)
             else:
-                self._split(o, dt_s, t_in_dem, ice, w_ice, w_em, soc, t_mot_max, t_gen_max)
+                if ecms:
+                    self._ecms_split(o, dt_s, t_in_dem, ice, w_ice, w_em, soc_eff, bat,
+                                     t_mot_max, t_gen_max)
+                else:
+                    self._split(o, dt_s, t_in_dem, ice, w_ice, w_em, soc, t_mot_max,
+                                t_gen_max)
                 self._sync(o, w_em, sync_target_rad_s, True, t_mot_max, t_gen_max)
                 return o
         self._sync(o, w_em, sync_target_rad_s, False, t_mot_max, t_gen_max)
@@ -393,11 +407,7 @@ class HevEcu:
         special modes (ICE torque limit, transient smoothing)."""
         s = self.s
         o.ice_enable = True
-        t_ice_max = ice.max_torque_nm(w_ice)
-        if s.ice_torque_max_nm < t_ice_max:
-            t_ice_max = s.ice_torque_max_nm
-        if ice.catalyst_heating and s.cat_heating_ice_torque_max_nm < t_ice_max:
-            t_ice_max = s.cat_heating_ice_torque_max_nm  # warm-up: retarded ignition acts
+        t_ice_max = self._ice_torque_max(ice, w_ice)
         t_ice = t_in_dem
         t_em = 0.0
         mode = HevMode.ICE_ONLY
@@ -422,14 +432,7 @@ class HevEcu:
             mode = HevMode.BOOST
         if t_ice > t_ice_max:
             t_ice = t_ice_max
-        # smoothing transient ICE load: rate-limit the ICE, the EM fills the gap
-        if not math.isinf(s.ice_torque_rate_nm_s):
-            step_max = s.ice_torque_rate_nm_s * dt_s
-            prev = self.t_ice_prev_nm
-            if t_ice > prev + step_max:
-                t_ice = prev + step_max
-            elif t_ice < prev - step_max:
-                t_ice = prev - step_max
+        t_ice = self._rate_limited(dt_s, t_ice)
         gap = t_in_dem - (t_ice + t_em)
         if gap > BOOST_MIN_GAP_NM and soc > s.soc_boost_min:
             boost = gap if gap < t_mot_max - t_em else t_mot_max - t_em
@@ -438,6 +441,110 @@ class HevEcu:
                 mode = HevMode.BOOST
         self.t_ice_prev_nm = t_ice
         o.mode = mode
+        o.t_ice_target_nm = t_ice
+        o.t_em_nm = max(-t_gen_max, min(t_mot_max, t_em))
+
+    def _ice_torque_max(self, ice: Ice, w_ice: float) -> float:
+        """The ICE torque the split may ask: full load, or the special mode's limit, or the
+        catalyst-heating limit while the engine ECU heats the catalyst."""
+        s = self.s
+        t_ice_max = ice.max_torque_nm(w_ice)
+        if s.ice_torque_max_nm < t_ice_max:
+            t_ice_max = s.ice_torque_max_nm
+        if ice.catalyst_heating and s.cat_heating_ice_torque_max_nm < t_ice_max:
+            t_ice_max = s.cat_heating_ice_torque_max_nm  # warm-up: retarded ignition acts
+        return t_ice_max
+
+    def _rate_limited(self, dt_s: float, t_ice: float) -> float:
+        """The special mode "smoothing transient ICE load": the ICE torque rate-limited (the
+        EM fills the gap)."""
+        rate = self.s.ice_torque_rate_nm_s
+        if math.isinf(rate):
+            return t_ice
+        step_max = rate * dt_s
+        prev = self.t_ice_prev_nm
+        if t_ice > prev + step_max:
+            return prev + step_max
+        if t_ice < prev - step_max:
+            return prev - step_max
+        return t_ice
+
+    # -- ECMS (energy_management "ecms") ------------------------------------------------------
+    def ecms_costs(self, t_in_dem: float, ice: Ice, w: float, soc_eff: float, bat: Battery,
+                   t_mot_max: float, t_gen_max: float, t_ice_max: float
+                   ) -> tuple[float, float, float]:
+        """Equivalent fuel rates [kg/s]: (electric driving, the best ICE-on split) and that
+        split's ICE torque. Equivalent fuel = ICE fuel + s P_bat / LHV with P_bat the battery's
+        own power (Eqs. 11-12) and s = ecms_equivalence_factor + ecms_soc_gain (soc_target -
+        soc_eff) (the adaptive ECMS of Sciarretta and Guzzella, 2007). Infinite: not
+        possible (the EM or battery cannot carry it; the ICE below idle)."""
+        s = self.s
+        p = ice.p
+        eq = s.ecms_equivalence_factor + s.ecms_soc_gain * (s.soc_target - soc_eff)
+        k = (eq if eq > 0.0 else 0.0) / p.fuel_lhv_j_kg
+        bp = bat.p
+        em = self.em
+        cost_off = math.inf
+        if t_in_dem <= t_mot_max:
+            p_el = em_model.electrical_power_w(em, t_in_dem, w)
+            cost_off = k * (p_el / bp.eta_discharge if p_el > 0.0 else p_el * bp.eta_charge)
+        best = math.inf
+        best_t = 0.0
+        if w >= p.idle_speed_rad_s:
+            n = ECMS_ICE_TORQUES - 1
+            for i in range(ECMS_ICE_TORQUES):
+                t_ice = t_ice_max * i / n
+                t_em = t_in_dem - t_ice
+                if t_em > t_mot_max or t_em < -t_gen_max:
+                    continue
+                p_el = em_model.electrical_power_w(em, t_em, w)
+                c = p.fuel_rate(w, t_ice) + k * (p_el / bp.eta_discharge if p_el > 0.0
+                                                 else p_el * bp.eta_charge)
+                if c < best:
+                    best = c
+                    best_t = t_ice
+        return cost_off, best, best_t
+
+    def _ecms_reasons(self, t_in_dem: float, ice: Ice, w_em: float, soc: float,
+                      soc_eff: float, bat: Battery, ice_running: bool, t_mot_max: float,
+                      t_gen_max: float) -> IceOnReason:
+        """Driving under the ECMS: the ICE runs where it costs less equivalent fuel than
+        electric driving (a stopped one only for a saving above ecms_start_margin_w), and
+        where the rule-based ECU's hard reasons hold (the EM's torque with the start
+        reserve, the e-drive SOC minimum, warm-up, the minimum on-time)."""
+        s = self.s
+        reasons = IceOnReason.NONE
+        if t_in_dem > t_mot_max - s.start_reserve_nm:
+            reasons |= IceOnReason.TORQUE
+        turns_ice_above_idle = w_em > IDLE_SPEED_MARGIN * ice.p.idle_speed_rad_s
+        if soc < s.soc_edrive_min and turns_ice_above_idle:
+            reasons |= IceOnReason.SOC_LOW
+        if ice.coolant_temp_k < s.e_drive_min_coolant_temp_k and turns_ice_above_idle:
+            reasons |= IceOnReason.WARM_UP
+        off, on, _ = self.ecms_costs(t_in_dem, ice, w_em, soc_eff, bat, t_mot_max, t_gen_max,
+                                     ice.max_torque_nm(w_em))
+        margin = 0.0 if ice_running else s.ecms_start_margin_w / ice.p.fuel_lhv_j_kg
+        if on < off - margin:
+            reasons |= IceOnReason.ECMS
+        if ice_running and self.ice_on_time_s < s.ice_min_on_s:
+            reasons |= IceOnReason.MIN_ON_TIME
+        return reasons
+
+    def _ecms_split(self, o: EcuOutput, dt_s: float, t_in_dem: float, ice: Ice, w_ice: float,
+                    w_em: float, soc_eff: float, bat: Battery, t_mot_max: float,
+                    t_gen_max: float) -> None:
+        """ICE running and coupled under the ECMS: the split of least equivalent fuel."""
+        o.ice_enable = True
+        t_ice_max = self._ice_torque_max(ice, w_ice)
+        _, best, t_ice = self.ecms_costs(t_in_dem, ice, w_em, soc_eff, bat, t_mot_max,
+                                         t_gen_max, t_ice_max)
+        if math.isinf(best):  # no split within the limits: the ICE carries what it can
+            t_ice = t_in_dem if t_in_dem < t_ice_max else t_ice_max
+        t_ice = self._rate_limited(dt_s, t_ice)
+        t_em = t_in_dem - t_ice
+        self.t_ice_prev_nm = t_ice
+        o.mode = (HevMode.LOAD_INCREASE if t_em < -BOOST_MIN_GAP_NM else
+                  HevMode.BOOST if t_em > BOOST_MIN_GAP_NM else HevMode.ICE_ONLY)
         o.t_ice_target_nm = t_ice
         o.t_em_nm = max(-t_gen_max, min(t_mot_max, t_em))
 

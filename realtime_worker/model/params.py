@@ -170,6 +170,15 @@ class StrategyParams:
     # series hybrid: 0 = load following; > 0 = thermostat, the ICE runs at this power on its
     # optimal line while the effective SOC is between soc_load_increase_on and _off
     genset_thermostat_power_w: float = 0.0
+    # energy management of the P2: "rule_based" (the modes of hev_ecu) or "ecms": the
+    # equivalent-consumption minimisation picks ICE on/off and the torque split, with the
+    # equivalence factor s = ecms_equivalence_factor + ecms_soc_gain (soc_target - soc_eff)
+    energy_management: str = "rule_based"
+    ecms_equivalence_factor: float = 3.0
+    ecms_soc_gain: float = 60.0
+    # ECMS: the equivalent fuel power a start must save over electric driving (starts cost
+    # energy and wear the ECMS's instantaneous cost does not see)
+    ecms_start_margin_w: float = 2000.0
 
 
 @dataclass(frozen=True, slots=True)

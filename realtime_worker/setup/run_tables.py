@@ -96,9 +96,22 @@ _STRATEGY = (
     ("genset_thermostat_power_w", "W", 0.0, 150e3,
      "series hybrid: 0 = load following; above 0 = thermostat, the ICE runs at this power "
      "while the effective SOC is below soc_load_increase_on .. _off"),
+    ("ecms_equivalence_factor", "1", 0.5, 10.0,
+     "ECMS: fuel power per battery power at soc_target (the equivalence factor s0)"),
+    ("ecms_soc_gain", "1", 0.0, 500.0,
+     "ECMS: the equivalence factor rises by this per unit of effective SOC below soc_target"),
+    ("ecms_start_margin_w", "W", 0.0, 50e3,
+     "ECMS: a stopped ICE starts only when it saves this much equivalent fuel power"),
 )
+# energy managements of the P2 (StrategyParams.energy_management), an enum parameter
+ENERGY_MANAGEMENTS = ("rule_based", "ecms")
+_ENERGY_MANAGEMENT_TEXT = ("P2 energy management: rule_based (the HEV-ECU's modes) or ecms "
+                           "(equivalent-consumption minimisation of ICE on/off and the split)")
 # strategy parameters that mean something in one topology only
-_STRATEGY_TOPOLOGY = {"genset_thermostat_power_w": Topology.SERIES}
+_STRATEGY_TOPOLOGY = {"genset_thermostat_power_w": Topology.SERIES,
+                      "ecms_equivalence_factor": Topology.PARALLEL_P2,
+                      "ecms_soc_gain": Topology.PARALLEL_P2,
+                      "ecms_start_margin_w": Topology.PARALLEL_P2}
 # field: (unit, description) of the driver model's PID gains on the speed error
 _DRIVER = {
     "kp_n_per_mps": ("N/(m/s)", "driver model: proportional gain on the speed error"),
@@ -124,6 +137,11 @@ def param_defs(sim: Simulation) -> list[ParamDef]:
                 out.append(ParamDef(name=name, type=ParamType.FLOAT, unit=unit, lo=lo, hi=hi,
                                     default=v, live=True, group=ParamGroup.HEV_ECU,
                                     description=text))
+        if sim.vp.topology is Topology.PARALLEL_P2:
+            out.append(ParamDef(name="energy_management", type=ParamType.ENUM,
+                                default=strategy.energy_management, live=True,
+                                group=ParamGroup.HEV_ECU, choices=ENERGY_MANAGEMENTS,
+                                description=_ENERGY_MANAGEMENT_TEXT))
     drv = sim.driver.p
     for name, (unit, text) in _DRIVER.items():
         v = float(getattr(drv, name))
