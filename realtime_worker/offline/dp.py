@@ -444,8 +444,9 @@ def solve(vp: VehicleParams, cycle: Cycle, grid: DpGrid | None = None) -> DpResu
 def gap_report(vehicles: list[str], cycles: list[str], out_dir: Path, dt_s: float = 0.001,
                grid: DpGrid | None = None, plots: bool = True) -> list[dict[str, Any]]:
     """The ``optimal`` command: per vehicle and cycle the DP's fuel and the rule-based ECU's
-    (the forward model at ``dt_s``, raw and SOC-corrected), the gap in %, in ``optimal.json``
-    / ``optimal.md``, and the SOC trajectories of both in ``optimal_soc.png``."""
+    (the forward model at ``dt_s``, raw and SOC-corrected), for a P2 also the ECMS's, the gaps
+    in %, in ``optimal.json`` / ``optimal.md``, and the SOC trajectories in
+    ``optimal_soc.png``."""
     from realtime_worker.contract.runspec import parse_spec
     from realtime_worker.io.cycle_files import resolve_cycle
     from realtime_worker.io.vehicle_files import load_vehicle, vehicle_path
@@ -453,7 +454,7 @@ def gap_report(vehicles: list[str], cycles: list[str], out_dir: Path, dt_s: floa
     from realtime_worker.offline.simulate import run_cycle
 
     rows: list[dict[str, Any]] = []
-    traces: list[tuple[str, Array, Array, Array, Array]] = []
+    traces: list[tuple[str, Array, Array, list[tuple[str, Array, Array]]]] = []
     it, isoc = CHANNEL_INDEX["time_s"], CHANNEL_INDEX["soc"]
     for name in vehicles:
         path = Path(name) if Path(name).is_file() else vehicle_path(name)
@@ -465,19 +466,31 @@ def gap_report(vehicles: list[str], cycles: list[str], out_dir: Path, dt_s: floa
                            10.0)
             s = rb.summary
             corr = s["fuel_l_per_100km_soc_corrected"]
-            rows.append({
+            row = {
                 **r.summary(),
                 "rule_based_l_per_100km": s["fuel_l_per_100km"],
                 "rule_based_l_per_100km_soc_corrected": corr,
                 "rule_based_soc_end": s["soc_end"],
                 "rule_based_dt_s": dt_s,
-                "gap_pct": (100.0 * (corr / r.fuel_l_per_100km - 1.0)
-                            if corr is not None else None),
-            })
+                "gap_pct": _gap(corr, r.fuel_l_per_100km),
+                "ecms_l_per_100km": None, "ecms_l_per_100km_soc_corrected": None,
+                "ecms_soc_end": None, "ecms_gap_pct": None,
+            }
+            runs = [("rule-based HEV-ECU", rb.rows)]
+            if vp.topology is Topology.PARALLEL_P2:  # the P2's other energy management
+                ec = run_cycle(vp, resolve_cycle(spec.cycle_name, spec.cycle_slice, None),
+                               dt_s, 10.0, params={"energy_management": "ecms"})
+                ecorr = ec.summary["fuel_l_per_100km_soc_corrected"]
+                row.update(ecms_l_per_100km=ec.summary["fuel_l_per_100km"],
+                           ecms_l_per_100km_soc_corrected=ecorr,
+                           ecms_soc_end=ec.summary["soc_end"],
+                           ecms_gap_pct=_gap(ecorr, r.fuel_l_per_100km))
+                runs.append(("ECMS", ec.rows))
+            rows.append(row)
             t_dp = np.arange(len(r.soc)) * r.grid.dt_s
-            t_rb = np.array([row[it] for row in rb.rows])
-            soc_rb = np.array([row[isoc] for row in rb.rows])
-            traces.append((f"{vp.name} on {cyc_name}", t_dp, r.soc, t_rb, soc_rb))
+            fwd = [(label, np.array([x[it] for x in rr]), np.array([x[isoc] for x in rr]))
+                   for label, rr in runs]
+            traces.append((f"{vp.name} on {cyc_name}", t_dp, r.soc, fwd))
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "optimal.json").write_text(json.dumps(rows, indent=2) + "\n")
     (out_dir / "optimal.md").write_text(format_gap(rows) + "\n")
@@ -486,32 +499,42 @@ def gap_report(vehicles: list[str], cycles: list[str], out_dir: Path, dt_s: floa
     return rows
 
 
+def _gap(corrected: float | None, dp_l: float) -> float | None:
+    return 100.0 * (corrected / dp_l - 1.0) if corrected is not None else None
+
+
 def format_gap(rows: list[dict[str, Any]]) -> str:
-    lines = ["| vehicle | cycle | DP l/100 km | DP SOC end | rule-based l/100 km | "
-             "SOC-corr. | its SOC end | rule-based over DP |",
-             "|---|---|---|---|---|---|---|---|"]
+    def f(v: float | None, spec: str) -> str:
+        return "-" if v is None else format(v, spec)
+
+    lines = ["| vehicle | cycle | DP l/100 km (SOC end) | rule-based l/100 km, SOC-corr. "
+             "(SOC end) | over DP | ECMS l/100 km, SOC-corr. (SOC end) | over DP |",
+             "|---|---|---|---|---|---|---|"]
     for r in rows:
-        gap = r["gap_pct"]
-        corr = r["rule_based_l_per_100km_soc_corrected"]
         lines.append(
-            f"| {r['vehicle']} | {r['cycle']} | {r['fuel_l_per_100km']:.2f} | "
-            f"{r['soc_end']:.3f} (from {r['soc_start']:.3f}) | "
-            f"{r['rule_based_l_per_100km']:.2f} | "
-            f"{'-' if corr is None else f'{corr:.2f}'} | {r['rule_based_soc_end']:.3f} | "
-            f"{'-' if gap is None else f'{gap:+.1f} %'} |")
+            f"| {r['vehicle']} | {r['cycle']} | {r['fuel_l_per_100km']:.2f} "
+            f"({r['soc_end']:.3f} from {r['soc_start']:.3f}) | "
+            f"{r['rule_based_l_per_100km']:.2f}, "
+            f"{f(r['rule_based_l_per_100km_soc_corrected'], '.2f')} "
+            f"({r['rule_based_soc_end']:.3f}) | {f(r['gap_pct'], '+.1f')} % | "
+            + (f"{r['ecms_l_per_100km']:.2f}, {f(r['ecms_l_per_100km_soc_corrected'], '.2f')} "
+               f"({r['ecms_soc_end']:.3f}) | {f(r['ecms_gap_pct'], '+.1f')} % |"
+               if r["ecms_l_per_100km"] is not None else "(P2 only) | |"))
     return "\n".join(lines)
 
 
-def _plot_soc(path: Path, traces: list[tuple[str, Array, Array, Array, Array]]) -> None:
+def _plot_soc(path: Path,
+              traces: list[tuple[str, Array, Array, list[tuple[str, Array, Array]]]]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(len(traces), 1, figsize=(10, 3.2 * len(traces)), squeeze=False)
-    for ax, (label, t_dp, soc_dp, t_rb, soc_rb) in zip(axes[:, 0], traces, strict=True):
-        ax.plot(t_rb, soc_rb, label="rule-based HEV-ECU (forward model)", lw=1.0)
-        ax.plot(t_dp, soc_dp, label="dynamic programming (optimum)", lw=1.0)
+    for ax, (label, t_dp, soc_dp, fwd) in zip(axes[:, 0], traces, strict=True):
+        for name, t, soc in fwd:
+            ax.plot(t, soc, label=f"{name} (forward model)", lw=1.0)
+        ax.plot(t_dp, soc_dp, label="dynamic programming (optimum)", lw=1.0, color="k")
         ax.axhline(soc_dp[0], color="0.6", lw=0.6, ls="--")
         ax.set_title(label)
         ax.set_xlabel("time [s]")

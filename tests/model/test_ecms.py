@@ -91,7 +91,8 @@ def test_ecms_on_the_whole_nedc_is_charge_balanced_and_below_the_twin(
 
 def test_energy_management_is_checked_and_p2_only(hev: VehicleParams) -> None:
     with pytest.raises(ValueError, match="energy_management"):
-        run_cycle(hev, resolve_cycle("nedc", (0.0, 20.0)), 0.001, params={"energy_management": "dp"})
+        run_cycle(hev, resolve_cycle("nedc", (0.0, 20.0)), 0.001,
+                  params={"energy_management": "dp"})
     from realtime_worker.io.vehicle_files import load_vehicle, vehicle_path
 
     split = load_vehicle(vehicle_path("prius3_power_split"))

@@ -129,7 +129,8 @@ def test_optimal_cli_writes_the_gap_table_and_the_soc_plot(tmp_path: Path) -> No
     assert r.returncode == 0, r.stderr
     rows = json.loads((out / "optimal.json").read_text())
     assert [(x["vehicle"], x["cycle"]) for x in rows] == [("golf_gte_p2", "nedc@0:195")]
-    assert rows[0]["gap_pct"] is not None and "rule-based over DP" in r.stdout
+    assert rows[0]["gap_pct"] is not None and rows[0]["ecms_gap_pct"] is not None
+    assert "over DP" in r.stdout
     assert (out / "optimal_soc.png").stat().st_size > 10_000
     bad = subprocess.run([sys.executable, "-m", "realtime_worker", "optimal", "--vehicles",
                           "qashqai_epower_series", "--cycles", "nedc@0:60", "--out",
