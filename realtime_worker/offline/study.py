@@ -8,7 +8,8 @@ name: p2_doh
 vehicle: golf_gte_p2
 cycles: [nedc, wltc_class3b]
 dt_s: 0.001
-design: {kind: full_factorial}          # or {kind: latin_hypercube, samples: 20, seed: 1}
+design: {kind: full_factorial}          # or {kind: latin_hypercube, samples: 20, seed: 1},
+                                        # or {kind: nsga2, trials: 40, population: 10}
 factors:
   - {path: hybridisation.doh, values: [0.1, 0.2, 0.3, 0.4, 0.5]}
   - {path: body.mass_kg, range: [1550, 1700]}          # latin hypercube: a range
@@ -88,14 +89,18 @@ class Factor(_Strict):
 
 
 class Design(_Strict):
-    kind: Literal["full_factorial", "latin_hypercube"] = "full_factorial"
+    kind: Literal["full_factorial", "latin_hypercube", "nsga2"] = "full_factorial"
     samples: Annotated[int, Field(ge=1, le=100_000)] | None = None  # latin hypercube
+    trials: Annotated[int, Field(ge=2, le=100_000)] | None = None  # nsga2: points in all
+    population: Annotated[int, Field(ge=2, le=10_000)] = 10  # nsga2: points per generation
     seed: int = 0
 
     @model_validator(mode="after")
     def _samples(self) -> Design:
         if self.kind == "latin_hypercube" and self.samples is None:
             raise ValueError("design latin_hypercube needs samples")
+        if self.kind == "nsga2" and self.trials is None:
+            raise ValueError("design nsga2 needs trials")
         return self
 
 
@@ -157,8 +162,11 @@ def _cycle(text: str) -> Cycle:
 
 
 def points(study: Study) -> list[dict[str, Any]]:
-    """The design's factor settings, each {path: value}, in a fixed order."""
+    """The design's factor settings, each {path: value}, in a fixed order (an optimiser's
+    come generation by generation: ``Optimiser``)."""
     fs = study.factors
+    if study.design.kind == "nsga2":
+        raise StudyError(f"study {study.name}: an nsga2 design has no fixed points")
     if study.design.kind == "full_factorial":
         levels = [f.values or [] for f in fs]
         return [dict(zip((f.path for f in fs), combo, strict=True))
@@ -178,6 +186,57 @@ def points(study: Study) -> list[dict[str, Any]]:
                 p[f.path] = vals[min(int(u * len(vals)), len(vals) - 1)]
         out.append(p)
     return out
+
+
+class Optimiser:
+    """The nsga2 design: optuna's NSGA-II sampler (multi-objective, all minimised: each
+    objective's mean over the study's cycles), asked a generation of ``population`` points at
+    a time until ``trials``; a point that failed is told as failed."""
+
+    def __init__(self, study: Study) -> None:
+        import optuna
+
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        d = study.design
+        self.study = study
+        self.left = d.trials or 0
+        self.population = d.population
+        self.opt = optuna.create_study(
+            directions=["minimize"] * len(study.objectives),
+            sampler=optuna.samplers.NSGAIISampler(population_size=d.population, seed=d.seed))
+        self.dists: dict[str, Any] = {}
+        for f in study.factors:
+            if f.range is not None:
+                self.dists[f.path] = optuna.distributions.FloatDistribution(*f.range)
+            else:
+                self.dists[f.path] = optuna.distributions.CategoricalDistribution(
+                    list(f.values or []))
+        self.asked: list[Any] = []
+
+    def ask(self) -> list[dict[str, Any]]:
+        """The next generation's points ([] when the trials are used up)."""
+        n = min(self.population, self.left)
+        self.left -= n
+        self.asked = [self.opt.ask(self.dists) for _ in range(n)]
+        return [dict(t.params) for t in self.asked]
+
+    def tell(self, rows_by_point: list[list[dict[str, Any]]]) -> None:
+        """The asked generation's rows, in the order asked."""
+        import optuna
+
+        for trial, rows in zip(self.asked, rows_by_point, strict=True):
+            vals = []
+            for k in self.study.objectives:
+                xs = [r.get(k) for r in rows if not r.get("error")]
+                ok = len(xs) == len(rows) and all(isinstance(x, int | float) and
+                                                  math.isfinite(x) for x in xs)
+                if not ok:
+                    break
+                vals.append(sum(float(x) for x in xs if x is not None) / len(xs))
+            if len(vals) == len(self.study.objectives):
+                self.opt.tell(trial, vals)
+            else:
+                self.opt.tell(trial, state=optuna.trial.TrialState.FAIL)
 
 
 def _set(data: dict[str, Any], dotted: str, value: Any) -> None:
@@ -292,26 +351,21 @@ def scheduler_security(scheduler: str, ca_file: str | None = None, cert: str | N
 def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers: int = 2,
               progress: bool = True, security: Any = None) -> list[dict[str, Any]]:
     """Every point on Dask (a TLS LocalCluster unless ``scheduler``, whose ``security`` is
-    ``scheduler_security``'s); rows as they complete."""
-    from dask.distributed import Client, as_completed
+    ``scheduler_security``'s); rows as they complete. An nsga2 design runs generation by
+    generation, each one asked of the optimiser with the rows of the one before."""
+    from dask.distributed import Client
 
     if scheduler is not None and security is None:
         security = scheduler_security(scheduler)
-    pts = points(study)
     out_dir.mkdir(parents=True, exist_ok=True)
     cache = out_dir / "points"  # finished points by key: a study run again resumes
     cache.mkdir(exist_ok=True)
-    keys = [point_key(study, p) for p in pts]
-    done: dict[int, list[dict[str, Any]]] = {}
-    for i, k in enumerate(keys):
-        f = cache / f"{k}.json"
-        if f.is_file():
-            cached = json.loads(f.read_text())
-            if not any(r.get("error") for r in cached):  # failed points run again
-                done[i] = [{**r, "point": i} for r in cached]
     spec = study.model_dump_json()
+    optimiser = Optimiser(study) if study.design.kind == "nsga2" else None
+    first = points(study) if optimiser is None else optimiser.ask()
+    total = len(first) if optimiser is None else (study.design.trials or 0)
     (out_dir / "study.json").write_text(json.dumps({"study": study.model_dump(),
-                                                    "points": pts}, indent=2) + "\n")
+                                                    "points": first}, indent=2) + "\n")
     cluster = None
     if scheduler is None:
         cluster = local_cluster(workers)
@@ -319,44 +373,44 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
     else:
         client = Client(scheduler, security=security)
     rows: list[dict[str, Any]] = []
+    all_points: list[dict[str, Any]] = []
+    resumed = 0
     bar = None
     if progress:
         import sys
 
         from tqdm import tqdm
 
-        bar = tqdm(total=len(pts), unit="point", desc=study.name, file=sys.stderr)
+        bar = tqdm(total=total, unit="point", desc=study.name, file=sys.stderr)
     t0 = time.perf_counter()
     try:
-        futures = [client.submit(run_point, spec, i, p, pure=False)
-                   for i, p in enumerate(pts) if i not in done]
         with (out_dir / "results.csv").open("w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=_columns(study), extrasaction="ignore")
             writer.writeheader()
-            for new in done.values():
-                rows.extend(new)
-                writer.writerows(new)
-            if bar is not None:
-                bar.update(len(done))
-            for fut in as_completed(futures):
-                new = fut.result()
-                rows.extend(new)
-                writer.writerows(new)
-                fh.flush()
-                i = new[0]["point"]
-                (cache / f"{keys[i]}.json").write_text(json.dumps(new, default=_num))
-                if bar is not None:
-                    bar.update(1)
+            batch = first
+            while batch:
+                got, n_cached = _run_batch(client, spec, study, batch, len(all_points), cache,
+                                           writer, fh, bar)
+                all_points.extend(batch)
+                resumed += n_cached
+                for new in got:
+                    rows.extend(new)
+                if optimiser is None:
+                    break
+                optimiser.tell(got)
+                batch = optimiser.ask()
     finally:
         if bar is not None:
             bar.close()
         client.close()
         if cluster is not None:
             cluster.close()
+    (out_dir / "study.json").write_text(json.dumps({"study": study.model_dump(),
+                                                    "points": all_points}, indent=2) + "\n")
     rows.sort(key=lambda r: (r["point"], study.cycles.index(r["cycle"])))
     wall = time.perf_counter() - t0
     (out_dir / "results.json").write_text(json.dumps(
-        {"rows": rows, "wall_time_s": wall, "points": len(pts), "resumed": len(done)},
+        {"rows": rows, "wall_time_s": wall, "points": len(all_points), "resumed": resumed},
         indent=2, default=_num) + "\n")
     import pandas as pd
 
@@ -369,6 +423,42 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
 
     study_plots.write_all(study, rows, _columns(study), out_dir)
     return rows
+
+
+def _run_batch(client: Any, spec: str, study: Study, batch: list[dict[str, Any]], start: int,
+               cache: Path, writer: Any, fh: Any, bar: Any
+               ) -> tuple[list[list[dict[str, Any]]], int]:
+    """Run ``batch`` (points numbered from ``start``) on the cluster, the cached ones from
+    ``cache``; every point's rows written as they come; returns them in the batch's order and
+    how many came from the cache."""
+    from dask.distributed import as_completed
+
+    keys = [point_key(study, p) for p in batch]
+    out: list[list[dict[str, Any]] | None] = [None] * len(batch)
+    for j, k in enumerate(keys):
+        f = cache / f"{k}.json"
+        if f.is_file():
+            cached = json.loads(f.read_text())
+            if not any(r.get("error") for r in cached):  # failed points run again
+                out[j] = [{**r, "point": start + j} for r in cached]
+    n_cached = sum(o is not None for o in out)
+    for o in out:
+        if o is not None:
+            writer.writerows(o)
+    if bar is not None:
+        bar.update(n_cached)
+    futures = {client.submit(run_point, spec, start + j, p, pure=False): j
+               for j, p in enumerate(batch) if out[j] is None}
+    for fut in as_completed(list(futures)):
+        new = fut.result()
+        j = futures[fut]
+        out[j] = new
+        writer.writerows(new)
+        fh.flush()
+        (cache / f"{keys[j]}.json").write_text(json.dumps(new, default=_num))
+        if bar is not None:
+            bar.update(1)
+    return [o if o is not None else [] for o in out], n_cached
 
 
 def _columns(study: Study) -> list[str]:

@@ -247,3 +247,37 @@ def test_pareto_front_by_hand() -> None:
 
     pts = [(1.0, 5.0), (3.0, 4.0), (2.0, 3.0), (4.0, 1.0), (2.0, 5.0)]
     assert pareto_front(pts) == [0, 2, 3]
+
+
+def test_nsga2_optimises_generation_by_generation_and_resumes(tmp_path: Path) -> None:
+    """An nsga2 design on a LocalCluster: 3 generations of 4 points, each asked with the rows
+    of the one before; the same study again reads every point from the cache (optuna's
+    sampler is seeded)."""
+    study = Study.model_validate({
+        "name": "opt", "vehicle": "golf_gte_p2", "cycles": ["nedc@0:30"],
+        "design": {"kind": "nsga2", "trials": 12, "population": 4, "seed": 3},
+        "factors": [{"path": "hybridisation.doh", "range": [0.1, 0.5]},
+                    {"path": "body.mass_kg", "values": [1550.0, 1650.0]}],
+        "objectives": ["fuel_l_per_100km_soc_corrected", "degree_of_hybridisation"]})
+    with pytest.raises(StudyError, match="no fixed points"):
+        points(study)
+    rows = run_study(study, tmp_path / "out", workers=1, progress=False)
+    assert sorted({r["point"] for r in rows}) == list(range(12))
+    assert all(r["error"] is None for r in rows), [r["error"] for r in rows]
+    does = [r["factor.hybridisation.doh"] for r in rows]
+    assert all(0.1 <= d <= 0.5 for d in does) and len(set(does)) == 12
+    # the DoH the vehicle reports is the factor's value (the objective is the design's)
+    for r in rows:
+        assert r["degree_of_hybridisation"] == pytest.approx(r["factor.hybridisation.doh"],
+                                                             rel=1e-6)
+    saved = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert saved["points"] == 12 and saved["resumed"] == 0
+    again = run_study(study, tmp_path / "out", workers=1, progress=False)
+    assert json.loads((tmp_path / "out" / "results.json").read_text())["resumed"] == 12
+    assert [r["factor.hybridisation.doh"] for r in again] == does
+
+
+def test_nsga2_needs_its_trials() -> None:
+    with pytest.raises(ValueError, match="nsga2 needs trials"):
+        Study.model_validate({"name": "x", "cycles": ["nedc"], "design": {"kind": "nsga2"},
+                              "factors": [{"path": "body.mass_kg", "range": [1500, 1600]}]})
