@@ -56,7 +56,10 @@ def test_worker_process_kill_goes_offline(link: ZenohLink, backend_port: int,
     procs.append(p)
     wait_until(lambda: ("proc1", True) in [(b, a) for b, a, _ in changes], 10, "alive")
     wait_until(lambda: len(statuses) >= 3 and len(seqs) >= 5, 10, "status and telemetry")
-    assert [s.seq for s in statuses] == list(range(len(statuses)))
+    # no status lost once heard: consecutive numbers (a status published while the worker's
+    # session had not yet learnt of this subscriber, seq 0 under load, is never received)
+    first = statuses[0].seq
+    assert first <= 1 and [s.seq for s in statuses] == list(range(first, first + len(statuses)))
     assert seqs == sorted(seqs)
     assert link.get_schema("proc1", 2.0) == SCHEMA
     rep = link.call("proc1", "get_params", {}, timeout_s=2.0)
