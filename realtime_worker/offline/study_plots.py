@@ -82,7 +82,7 @@ def pareto(study: Study, rows: list[dict[str, Any]], path: Path) -> None:
     ax.set_ylabel(o2)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title(f"study {study.name}: {o1} vs {o2}")
+    ax.set_title(f"study {study.name}:\n{o1} vs {o2}", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
