@@ -34,6 +34,7 @@ from enum import Enum, IntFlag
 
 from realtime_worker.model import em as em_model
 from realtime_worker.model.battery import Battery
+from realtime_worker.model.ecms import ECMS, ecms_costs
 from realtime_worker.model.ice import Ice, IceState
 from realtime_worker.model.params import EmParams, StrategyParams
 
@@ -53,9 +54,6 @@ LOAD_INCREASE_MIN_SPEED_RAD_S = 1.0  # floor of the speed in the load-increase p
 SOC_CONTROL_GAIN_UNIT = 0.01  # StrategyParams.soc_control_gain_w is per 1 % SOC deficit
 BOOST_MIN_GAP_NM = 1.0  # torque gaps below this are rounding, not a boost demand
 ICE_SYNC_TAU_S = 0.15  # the just-fired ICE is brought to EM speed in about this time
-# ECMS: candidate ICE torques from 0 to the limit
-ECMS_ICE_TORQUES = 17
-ECMS = "ecms"  # StrategyParams.energy_management
 # conventional ECU: ICE torque request while braking (overrun, fuel cut) ...
 CONVENTIONAL_BRAKE_TORQUE_NM = -1.0
 # ... and the lowest speed the alternator load is computed at (no division near zero)
@@ -469,42 +467,7 @@ class HevEcu:
             return prev - step_max
         return t_ice
 
-    # -- ECMS (energy_management "ecms") ------------------------------------------------------
-    def ecms_costs(self, t_in_dem: float, ice: Ice, w: float, soc_eff: float, bat: Battery,
-                   t_mot_max: float, t_gen_max: float, t_ice_max: float
-                   ) -> tuple[float, float, float]:
-        """Equivalent fuel rates [kg/s]: (electric driving, the best ICE-on split) and that
-        split's ICE torque. Equivalent fuel = ICE fuel + s P_bat / LHV with P_bat the battery's
-        own power (Eqs. 11-12) and s = ecms_equivalence_factor + ecms_soc_gain (soc_target -
-        soc_eff) (the adaptive ECMS of Sciarretta and Guzzella, 2007). Infinite: not
-        possible (the EM or battery cannot carry it; the ICE below idle)."""
-        s = self.s
-        p = ice.p
-        eq = s.ecms_equivalence_factor + s.ecms_soc_gain * (s.soc_target - soc_eff)
-        k = (eq if eq > 0.0 else 0.0) / p.fuel_lhv_j_kg
-        bp = bat.p
-        em = self.em
-        cost_off = math.inf
-        if t_in_dem <= t_mot_max:
-            p_el = em_model.electrical_power_w(em, t_in_dem, w)
-            cost_off = k * (p_el / bp.eta_discharge if p_el > 0.0 else p_el * bp.eta_charge)
-        best = math.inf
-        best_t = 0.0
-        if w >= p.idle_speed_rad_s:
-            n = ECMS_ICE_TORQUES - 1
-            for i in range(ECMS_ICE_TORQUES):
-                t_ice = t_ice_max * i / n
-                t_em = t_in_dem - t_ice
-                if t_em > t_mot_max or t_em < -t_gen_max:
-                    continue
-                p_el = em_model.electrical_power_w(em, t_em, w)
-                c = p.fuel_rate(w, t_ice) + k * (p_el / bp.eta_discharge if p_el > 0.0
-                                                 else p_el * bp.eta_charge)
-                if c < best:
-                    best = c
-                    best_t = t_ice
-        return cost_off, best, best_t
-
+    # -- ECMS (energy_management "ecms", the costs: model/ecms.py) ----------------------------
     def _ecms_reasons(self, t_in_dem: float, ice: Ice, w_em: float, soc: float,
                       soc_eff: float, bat: Battery, ice_running: bool, t_mot_max: float,
                       t_gen_max: float) -> IceOnReason:
@@ -521,8 +484,8 @@ class HevEcu:
             reasons |= IceOnReason.SOC_LOW
         if ice.coolant_temp_k < s.e_drive_min_coolant_temp_k and turns_ice_above_idle:
             reasons |= IceOnReason.WARM_UP
-        off, on, _ = self.ecms_costs(t_in_dem, ice, w_em, soc_eff, bat, t_mot_max, t_gen_max,
-                                     ice.max_torque_nm(w_em))
+        off, on, _ = ecms_costs(s, self.em, t_in_dem, ice, w_em, soc_eff, bat, t_mot_max,
+                                t_gen_max, ice.max_torque_nm(w_em))
         margin = 0.0 if ice_running else s.ecms_start_margin_w / ice.p.fuel_lhv_j_kg
         if on < off - margin:
             reasons |= IceOnReason.ECMS
@@ -536,8 +499,8 @@ class HevEcu:
         """ICE running and coupled under the ECMS: the split of least equivalent fuel."""
         o.ice_enable = True
         t_ice_max = self._ice_torque_max(ice, w_ice)
-        _, best, t_ice = self.ecms_costs(t_in_dem, ice, w_em, soc_eff, bat, t_mot_max,
-                                         t_gen_max, t_ice_max)
+        _, best, t_ice = ecms_costs(self.s, self.em, t_in_dem, ice, w_em, soc_eff, bat,
+                                    t_mot_max, t_gen_max, t_ice_max)
         if math.isinf(best):  # no split within the limits: the ICE carries what it can
             t_ice = t_in_dem if t_in_dem < t_ice_max else t_ice_max
         t_ice = self._rate_limited(dt_s, t_ice)

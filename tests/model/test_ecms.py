@@ -12,6 +12,7 @@ import pytest
 from realtime_worker.io.cycle_files import resolve_cycle
 from realtime_worker.model import em as em_model
 from realtime_worker.model.battery import Battery
+from realtime_worker.model.ecms import ecms_costs
 from realtime_worker.model.hev_ecu import HevEcu, IceOnReason
 from realtime_worker.model.ice import MapIce
 from realtime_worker.model.params import VehicleParams
@@ -32,7 +33,7 @@ def test_equivalent_fuel_of_electric_driving_and_of_each_split_by_hand(
     ecu = _ecu(hev, ecms_equivalence_factor=2.8, ecms_soc_gain=0.0)
     ice, bat = MapIce(hev.ice), Battery(hev.battery, 0.5)
     w, t_dem = 200.0, 60.0  # input shaft 1910 rpm, 60 N m: 12 kW
-    off, on, t_ice = ecu.ecms_costs(t_dem, ice, w, 0.5, bat, 300.0, 300.0, 240.0)
+    off, on, t_ice = ecms_costs(ecu.s, ecu.em, t_dem, ice, w, 0.5, bat, 300.0, 300.0, 240.0)
     # electric: s P_el / (eta_discharge LHV), P_el = T w / eta_motor(w, T)
     eta = hev.em.eff_motor(w, t_dem)
     lhv = hev.ice.fuel_lhv_j_kg
@@ -57,17 +58,17 @@ def test_battery_free_or_dear_decides_as_expected(hev: VehicleParams) -> None:
     bat = Battery(hev.battery, 0.5)
     # a free battery (s at its floor through the SOC term): electric is cheapest
     free = _ecu(hev, ecms_equivalence_factor=0.5, ecms_soc_gain=0.0)
-    off, on, _ = free.ecms_costs(60.0, ice, 200.0, 0.5, bat, 300.0, 300.0, 240.0)
+    off, on, _ = ecms_costs(free.s, free.em, 60.0, ice, 200.0, 0.5, bat, 300.0, 300.0, 240.0)
     assert off < on
     # beyond the EM's torque, electric is impossible; below idle the ICE is
-    off, on, _ = free.ecms_costs(400.0, ice, 200.0, 0.5, bat, 300.0, 300.0, 240.0)
+    off, on, _ = ecms_costs(free.s, free.em, 400.0, ice, 200.0, 0.5, bat, 300.0, 300.0, 240.0)
     assert math.isinf(off) and math.isfinite(on)
-    off, on, _ = free.ecms_costs(60.0, ice, 0.5 * hev.ice.idle_speed_rad_s, 0.5, bat,
+    off, on, _ = ecms_costs(free.s, free.em, 60.0, ice, 0.5 * hev.ice.idle_speed_rad_s, 0.5, bat,
                                  300.0, 300.0, 240.0)
     assert math.isinf(on)
     # a dear battery (SOC far below target): the ICE runs and charges
     dear = _ecu(hev, ecms_equivalence_factor=3.0, ecms_soc_gain=200.0)
-    off, on, t_ice = dear.ecms_costs(60.0, ice, 200.0, 0.40, bat, 300.0, 300.0, 240.0)
+    off, on, t_ice = ecms_costs(dear.s, dear.em, 60.0, ice, 200.0, 0.40, bat, 300.0, 300.0, 240.0)
     assert on < off and t_ice > 60.0
 
 
