@@ -30,6 +30,7 @@ from realtime_worker.model.params import (
     ClutchParams,
     DriverParams,
     EmParams,
+    EnergyManagement,
     GearboxKind,
     GearboxParams,
     IceParams,
@@ -276,7 +277,7 @@ class StrategyCfg(_Strict):
     genset_thermostat_power_w: Annotated[float, Field(ge=0, le=150e3)] = 0.0
     # parallel P2: the rule-based modes, or the ECMS (model/hev_ecu.py) with its equivalence
     # factor s = ecms_equivalence_factor + ecms_soc_gain (soc_target - effective SOC)
-    energy_management: Literal["rule_based", "ecms"] = "rule_based"
+    energy_management: EnergyManagement = "rule_based"
     ecms_equivalence_factor: Annotated[float, Field(ge=0.5, le=10.0)] = 3.0
     ecms_soc_gain: Annotated[float, Field(ge=0.0, le=500.0)] = 60.0
     ecms_start_margin_w: Annotated[float, Field(ge=0.0, le=50e3)] = 2000.0

@@ -15,9 +15,9 @@ import math
 from realtime_worker.model import em as em_model
 from realtime_worker.model.battery import Battery
 from realtime_worker.model.ice import Ice
-from realtime_worker.model.params import EmParams, StrategyParams
+from realtime_worker.model.params import EmParams, EnergyManagement, StrategyParams
 
-ECMS = "ecms"  # StrategyParams.energy_management
+ECMS: EnergyManagement = "ecms"  # StrategyParams.energy_management
 ECMS_ICE_TORQUES = 17  # candidate ICE torques from 0 to the limit
 
 

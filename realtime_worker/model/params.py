@@ -11,8 +11,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
+from typing import Literal, get_args
 
 from realtime_worker.model.maps import Table1D, Table2D
+
+# the P2's energy management: "rule_based" (the modes of hev_ecu) or "ecms" (model/ecms.py)
+EnergyManagement = Literal["rule_based", "ecms"]
+ENERGY_MANAGEMENTS: tuple[EnergyManagement, ...] = get_args(EnergyManagement)
 
 
 class GearboxKind(Enum):
@@ -173,7 +178,7 @@ class StrategyParams:
     # energy management of the P2: "rule_based" (the modes of hev_ecu) or "ecms": the
     # equivalent-consumption minimisation picks ICE on/off and the torque split, with the
     # equivalence factor s = ecms_equivalence_factor + ecms_soc_gain (soc_target - soc_eff)
-    energy_management: str = "rule_based"
+    energy_management: EnergyManagement = "rule_based"
     ecms_equivalence_factor: float = 3.0
     ecms_soc_gain: float = 60.0
     # ECMS: the equivalent fuel power a start must save over electric driving (starts cost

@@ -342,11 +342,11 @@ class PowerSplit:
         m22 = m_veh_kg + dyn.m22_rot
         # the carrier: an unfuelled ICE is never turned backwards (held at rest)
         hold_ice = ice.fuel_rate_kg_s <= 0.0 and s.w_ice <= 0.0 and not o.ice_enable
-        acc_c, acc_v, applied = _solve(s.w_ice, s.v, dt_s, m11, m12, m22, q1, q2, f_static,
+        acc_c, acc_v, applied = _solve(s.v, dt_s, m11, m12, m22, q1, q2, f_static,
                                        hold_ice)
         if (not hold_ice and ice.fuel_rate_kg_s <= 0.0
                 and s.w_ice + acc_c * dt_s < 0.0):  # would reverse within the step: stop at 0
-            acc_c, acc_v, applied = _solve(s.w_ice, s.v, dt_s, m11, m12, m22, q1, q2,
+            acc_c, acc_v, applied = _solve(s.v, dt_s, m11, m12, m22, q1, q2,
                                            f_static, True, -s.w_ice / dt_s)
         rem = applied
         s.f_brake_applied_n = min(f_brake, rem)
@@ -437,8 +437,8 @@ class PowerSplit:
         ice.write(row)
 
 
-def _solve(w_c: float, v: float, dt: float, m11: float, m12: float, m22: float, q1: float,
-           q2: float, f_static: float, hold_c: bool, acc_c_fixed: float = 0.0
+def _solve(v: float, dt: float, m11: float, m12: float, m22: float, q1: float, q2: float,
+           f_static: float, hold_c: bool, acc_c_fixed: float = 0.0
            ) -> tuple[float, float, float]:
     """(carrier acceleration, vehicle acceleration, static force applied) of one step.
 

@@ -1,7 +1,7 @@
 """Dynamic programming: the fuel-optimal operation of a hybrid on a known cycle (the parallel
 P2 and the power split).
 
-The reference the rule-based HEV-ECU is measured against (issue 16, part 3; the method of
+The reference the rule-based HEV-ECU is measured against (the method of
 Sundstroem & Guzzella's generic DP function, written here from the textbook recursion): a
 quasi-static backward model built from the same vehicle file and maps as the forward model,
 
@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 
 from realtime_worker.model import vehicle
 from realtime_worker.model.cycles import Cycle
+from realtime_worker.model.ecms import ECMS
 from realtime_worker.model.em import ETA_FLOOR
 from realtime_worker.model.maps import Extrapolation, Table1D, Table2D
 from realtime_worker.model.params import EmParams, Topology, VehicleParams
@@ -479,7 +480,7 @@ def gap_report(vehicles: list[str], cycles: list[str], out_dir: Path, dt_s: floa
             runs = [("rule-based HEV-ECU", rb.rows)]
             if vp.topology is Topology.PARALLEL_P2:  # the P2's other energy management
                 ec = run_cycle(vp, resolve_cycle(spec.cycle_name, spec.cycle_slice, None),
-                               dt_s, 10.0, params={"energy_management": "ecms"})
+                               dt_s, 10.0, params={"energy_management": ECMS})
                 ecorr = ec.summary["fuel_l_per_100km_soc_corrected"]
                 row.update(ecms_l_per_100km=ec.summary["fuel_l_per_100km"],
                            ecms_l_per_100km_soc_corrected=ecorr,

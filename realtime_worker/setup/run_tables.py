@@ -17,7 +17,7 @@ from typing import Any
 from realtime_worker import contract as c
 from realtime_worker.contract import ParamType
 from realtime_worker.contract.ecu_params import ECU_PARAMS, EcuParam
-from realtime_worker.model.params import Topology
+from realtime_worker.model.params import ENERGY_MANAGEMENTS, Topology
 from realtime_worker.model.simulation import CHANNELS, Channel, Simulation
 from realtime_worker.setup.param_store import Ack, ParamDef, ParamGroup, Value
 
@@ -103,8 +103,6 @@ _STRATEGY = (
     ("ecms_start_margin_w", "W", 0.0, 50e3,
      "ECMS: a stopped ICE starts only when it saves this much equivalent fuel power"),
 )
-# energy managements of the P2 (StrategyParams.energy_management), an enum parameter
-ENERGY_MANAGEMENTS = ("rule_based", "ecms")
 _ENERGY_MANAGEMENT_TEXT = ("P2 energy management: rule_based (the HEV-ECU's modes) or ecms "
                            "(equivalent-consumption minimisation of ICE on/off and the split)")
 # strategy parameters that mean something in one topology only
