@@ -115,6 +115,19 @@ def _run_fmu(args: argparse.Namespace) -> RunFmu | None:
     return RunFmu(Path(args.fmu_path).resolve(), mapping_path=Path(args.fmu_mapping_path))
 
 
+def _fig5_points(text: str) -> list[int] | str:
+    if text in ("pareto", "none"):
+        return text
+    try:
+        points = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give point numbers (3,7), pareto or "
+                                         "none") from None
+    if any(p < 0 for p in points):
+        raise argparse.ArgumentTypeError(f"{text!r}: point numbers start at 0")
+    return points
+
+
 def _study(args: argparse.Namespace) -> int:
     from realtime_worker.offline.study import (
         iter_errors,
@@ -130,7 +143,7 @@ def _study(args: argparse.Namespace) -> int:
                                       args.tls_key)
     out = Path(args.out) if args.out else Path("data") / "studies" / study.name
     rows = run_study(study, out, scheduler=args.scheduler, workers=args.workers,
-                     progress=not args.quiet, security=security)
+                     progress=not args.quiet, security=security, fig5=args.fig5)
     errors = list(iter_errors(rows))
     print(f"study {study.name}: {len(rows)} runs, {len(errors)} failed; results in {out}/ "
           "(results.csv, results.json, study.png)")
@@ -252,6 +265,9 @@ def main(argv: list[str] | None = None) -> int:
     st.add_argument("--workers", type=int, default=2,
                     help="LocalCluster worker processes (default 2)")
     st.add_argument("--quiet", action="store_true", help="no progress bar")
+    st.add_argument("--fig5", type=_fig5_points, default=None,
+                    help="the points of Fig. 5 (fig5_points.png): point numbers (3,7), "
+                    "pareto or none; default: the study file's fig5 (pareto)")
     st.set_defaults(func=_study)
     add_serve_parser(sub)
     add_credentials_parser(sub)

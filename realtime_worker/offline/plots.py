@@ -58,19 +58,20 @@ def fig7_trace(path: Path, rows: list[tuple[float, ...]], summary: dict[str, Any
 
 def fig5_operating_points(
     path: Path, runs: list[tuple[VehicleParams, dict[str, Any], list[tuple[float, ...]]]],
-    title: str | None = None,
+    title: str | None = None, labels: list[str] | None = None,
 ) -> None:
     """Paper Fig. 5: the ICE operating points (fuelled samples) of each run on its own ICE's
     BSFC map, with the full load and the optimal (lowest-BSFC) operating line; each panel
-    names the run's time-weighted mean BSFC and its excess over the line. Up to 3 panels in
-    a row, more in rows of 2."""
+    names the run (``labels``, default its vehicle and topology), its time-weighted mean BSFC
+    and its excess over the line. Up to 3 panels in a row, more in rows of 2."""
     cols = len(runs) if len(runs) <= 3 else 2
     nrows = -(-len(runs) // cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(6.0 * cols, 5.2 * nrows), squeeze=False)
     flat = list(axes.flat)
     for ax in flat[len(runs):]:
         ax.set_visible(False)
-    for ax, (vp, summary, rows) in zip(flat, runs, strict=False):
+    names = labels or [f"{vp.name} ({vp.topology.value})" for vp, _, _ in runs]
+    for ax, (vp, summary, rows), name in zip(flat, runs, names, strict=False):
         ice = vp.ice
         w_fl = np.linspace(ice.idle_speed_rad_s, ice.max_speed_rad_s, 120)
         t_fl = np.array([ice.full_load(w) for w in w_fl])
@@ -94,8 +95,7 @@ def fig5_operating_points(
         excess = summary.get("ice_bsfc_excess_over_line_share")
         if excess is not None:
             shown += f", {excess:+.1%} over the line"
-        ax.set_title(f"{vp.name} ({vp.topology.value}): "
-                     f"{summary['fuel_l_per_100km']:.2f} l/100 km\nmean BSFC {shown}",
+        ax.set_title(f"{name}: {summary['fuel_l_per_100km']:.2f} l/100 km\nmean BSFC {shown}",
                      fontsize=10)
         ax.set_xlabel("engine speed [rpm]")
         ax.set_ylabel("effective torque [N m]")

@@ -56,6 +56,7 @@ from realtime_worker.io import yaml_unique
 from realtime_worker.io.cycle_files import resolve_cycle
 from realtime_worker.io.vehicle_files import parse_vehicle, to_params, vehicle_path
 from realtime_worker.model.cycles import Cycle
+from realtime_worker.model.params import VehicleParams
 
 # the summary figures every row carries (besides the study's own objectives)
 ROW_KPIS = ("fuel_l_per_100km", "fuel_l_per_100km_soc_corrected", "co2_g_per_km", "soc_start",
@@ -104,6 +105,14 @@ class Design(_Strict):
         return self
 
 
+class Fig5(_Strict):
+    """Which points get the paper's Fig. 5 (offline/study_fig5.py)."""
+
+    points: Literal["pareto", "none"] | list[Annotated[int, Field(ge=0)]] = "pareto"
+    cycle: str | None = None  # one of the study's cycles (default: its first)
+    max_points: Annotated[int, Field(ge=1, le=12)] = 4
+
+
 class Study(_Strict):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
     description: str = ""
@@ -113,9 +122,12 @@ class Study(_Strict):
     design: Design = Design()
     factors: Annotated[list[Factor], Field(min_length=1)]
     objectives: list[str] = ["fuel_l_per_100km_soc_corrected"]
+    fig5: Fig5 = Fig5()
 
     @model_validator(mode="after")
     def _design_fits(self) -> Study:
+        if self.fig5.cycle is not None and self.fig5.cycle not in self.cycles:
+            raise ValueError(f"fig5.cycle {self.fig5.cycle!r} is not one of the study's cycles")
         if self.design.kind == "full_factorial":
             ranged = [f.path for f in self.factors if f.values is None]
             if ranged:
@@ -149,13 +161,13 @@ def load_study(path: Path) -> Study:
             raise StudyError(f"{path}: {exc}") from None
     for c in study.cycles:
         try:
-            _cycle(c)
+            cycle_of(c)
         except ValueError as exc:
             raise StudyError(f"{path}: cycle {c!r}: {exc}") from None
     return study
 
 
-def _cycle(text: str) -> Cycle:
+def cycle_of(text: str) -> Cycle:
     """A library cycle by name, ``name@start:end`` a slice of it (as a RunSpec's cycle)."""
     spec = parse_spec({"cycle": text}, "study cycle")
     return resolve_cycle(spec.cycle_name, spec.cycle_slice, None)
@@ -269,6 +281,13 @@ def _point_inputs(study: Study, point: dict[str, Any]) -> tuple[str, dict[str, A
     return name, data, params
 
 
+def point_vehicle(study: Study, point: dict[str, Any]) -> tuple[VehicleParams, dict[str, Any]]:
+    """A point's vehicle model and the live parameters it starts with (ValueError/OSError:
+    a value its vehicle refuses)."""
+    name, data, params = _point_inputs(study, point)
+    return to_params(parse_vehicle(data, f"{name} with {point}"), f"{name} with {point}"), params
+
+
 def point_key(study: Study, point: dict[str, Any]) -> str:
     """What a point's rows depend on, hashed: the vehicle file's data with the point's values,
     the live parameters, the cycles, dt and the objectives (a changed vehicle file or study is
@@ -291,15 +310,14 @@ def run_point(study_json: str, index: int, point: dict[str, Any]) -> list[dict[s
     study = Study.model_validate_json(study_json)
     base = {f"factor.{k}": v for k, v in point.items()}
     try:
-        name, data, params = _point_inputs(study, point)
-        vp = to_params(parse_vehicle(data, f"{name} with {point}"), f"{name} with {point}")
+        vp, params = point_vehicle(study, point)
     except (ValueError, OSError) as exc:
         return [{"point": index, "cycle": c, **base, "error": str(exc)} for c in study.cycles]
     rows = []
     for c in study.cycles:
         row: dict[str, Any] = {"point": index, "cycle": c, **base, "vehicle": vp.name}
         try:
-            s = run_cycle(vp, _cycle(c), study.dt_s, 1.0, params=params or None).summary
+            s = run_cycle(vp, cycle_of(c), study.dt_s, 1.0, params=params or None).summary
             for k in (*ROW_KPIS, *study.objectives):
                 row[k] = s.get(k)
             row["error"] = None
@@ -349,10 +367,12 @@ def scheduler_security(scheduler: str, ca_file: str | None = None, cert: str | N
 
 
 def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers: int = 2,
-              progress: bool = True, security: Any = None) -> list[dict[str, Any]]:
+              progress: bool = True, security: Any = None,
+              fig5: list[int] | str | None = None) -> list[dict[str, Any]]:
     """Every point on Dask (a TLS LocalCluster unless ``scheduler``, whose ``security`` is
     ``scheduler_security``'s); rows as they complete. An nsga2 design runs generation by
-    generation, each one asked of the optimiser with the rows of the one before."""
+    generation, each one asked of the optimiser with the rows of the one before. ``fig5``:
+    the points of Fig. 5 instead of the study file's choice (study_fig5.py)."""
     from dask.distributed import Client
 
     if scheduler is not None and security is None:
@@ -364,6 +384,9 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
     optimiser = Optimiser(study) if study.design.kind == "nsga2" else None
     first = points(study) if optimiser is None else optimiser.ask()
     total = len(first) if optimiser is None else (study.design.trials or 0)
+    from realtime_worker.offline import study_fig5
+
+    study = study_fig5.with_choice(study, fig5, total)
     (out_dir / "study.json").write_text(json.dumps({"study": study.model_dump(),
                                                     "points": first}, indent=2) + "\n")
     cluster = None
@@ -421,7 +444,8 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
     frame.to_parquet(out_dir / "results.parquet", index=False)
     from realtime_worker.offline import study_plots
 
-    study_plots.write_all(study, rows, _columns(study), out_dir)
+    images = study_fig5.write_fig5(study, all_points, rows, out_dir)
+    study_plots.write_all(study, rows, _columns(study), out_dir, images)
     return rows
 
 

@@ -1,7 +1,8 @@
 """A study's pictures (realtime_worker/offline/study.py): the factor effects (each objective
 over each factor, one colour per cycle: ``study.png``), the Pareto front of the first two
 objectives when there are two (both minimised: ``pareto.png``) and ``index.html``, one page
-with the table and both pictures to open in a browser."""
+with the table and the pictures (with the Fig. 5 of chosen points, study_fig5.py) to open in a
+browser."""
 
 from __future__ import annotations
 
@@ -109,10 +110,11 @@ def page(study: Study, rows: list[dict[str, Any]], columns: list[str], path: Pat
 
 
 def write_all(study: Study, rows: list[dict[str, Any]], columns: list[str],
-              out_dir: Path) -> None:
+              out_dir: Path, more_images: list[str] | None = None) -> None:
     effects(study, rows, out_dir / "study.png")
     images = ["study.png"]
     if len(study.objectives) >= 2:
         pareto(study, rows, out_dir / "pareto.png")
         images.append("pareto.png")
+    images += more_images or []
     page(study, rows, columns, out_dir / "index.html", images)

@@ -64,6 +64,8 @@ objectives: [fuel_l_per_100km_soc_corrected, electric_energy_kwh]
     assert (out / "pareto.png").stat().st_size > 5000  # two objectives
     page = (out / "index.html").read_text()
     assert page.count("<tr>") == 7 and "study.png" in page and "pareto.png" in page
+    # Fig. 5 of the Pareto points (the default choice): the refused point is not one of them
+    assert (out / "fig5_points.png").stat().st_size > 5000 and "fig5_points.png" in page
     import pandas as pd
 
     table = pd.read_parquet(out / "results.parquet")
@@ -118,6 +120,10 @@ def test_latin_hypercube_covers_each_range_once_per_stratum() -> None:
      "values: [1400]}\n", "unknown vehicle 'batmobile'"),
     ("name: x\ncycles: [nedc]\nfactorz: 1\n", "factorz"),
     ("name: x\ncycles: [nedc\n", "not valid YAML"),
+    ("name: x\ncycles: [nedc]\nfactors:\n  - {path: body.mass_kg, values: [1400]}\n"
+     "fig5: {cycle: wltc_class3b}\n", "fig5.cycle 'wltc_class3b' is not one of"),
+    ("name: x\ncycles: [nedc]\nfactors:\n  - {path: body.mass_kg, values: [1400]}\n"
+     "fig5: {points: [-1]}\n", "fig5.points"),
 ])
 def test_bad_study_files_are_refused_with_the_place(tmp_path: Path, text: str,
                                                     message: str) -> None:
