@@ -163,7 +163,8 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _optimal(args: argparse.Namespace) -> int:
-    from realtime_worker.offline.dp import DpGrid, format_gap, gap_report
+    from realtime_worker.offline.dp import DpGrid
+    from realtime_worker.offline.dp_report import format_gap, gap_report
 
     grid = DpGrid(dt_s=args.dp_dt, soc_points=args.soc_points, ice_levels=args.ice_levels)
     rows = gap_report(list(args.vehicles), list(args.cycles), Path(args.out), dt_s=args.dt,

@@ -71,7 +71,7 @@ class Sample:
                                  state_names(ShiftPhase))
     hev_mode: float = channel("1", 0.0, 7.0, "HEV operating mode (HevMode, docs/architecture.md)",
                               state_names(HevMode))
-    ice_on_reasons: float = channel("1", 0.0, 511.0, "IceOnReason bit flags")
+    ice_on_reasons: float = channel("1", 0.0, 1023.0, "IceOnReason bit flags")
     k0_state: float = channel("1", 0.0, 2.0, "separating clutch K0 (ClutchState)",
                               state_names(ClutchState))
     k2_state: float = channel("1", 0.0, 2.0, "driving clutch carrying the torque (ClutchState)",

@@ -57,6 +57,7 @@ class Gearbox:
         "hold_timer_s",
         "sync_target_rad_s",
         "shifts",
+        "gear_request",
         "_k",
         "oil",
     )
@@ -79,6 +80,7 @@ class Gearbox:
         self.hold_timer_s = 0.0
         self.sync_target_rad_s = NO_SYNC
         self.shifts = 0
+        self.gear_request = 0  # a gear asked from outside (a control schedule); 0: none
         self.oil: GearboxOil | None = None  # cold-gearbox extra loss (thermal-ICE runs)
 
     def set_radius(self, wheel_radius_m: float) -> None:
@@ -107,12 +109,14 @@ class Gearbox:
         g = self.gear
         if v_mps < 0.5:
             return 1
+        n = len(p.ratios)
+        if self.gear_request > 0:
+            return self.gear_request if self.gear_request <= n else n
         up = p.upshift_rad_s_at_pedal0 + pedal * (
             p.upshift_rad_s_at_pedal1 - p.upshift_rad_s_at_pedal0)
         down = p.downshift_rad_s_at_pedal0 + pedal * (
             p.downshift_rad_s_at_pedal1 - p.downshift_rad_s_at_pedal0
         )
-        n = len(p.ratios)
         w = self._k[g] * v_mps
         # the next gear must stay above the downshift line of a somewhat firmer pedal too:
         # an upshift at a light pedal (a cruise between two accelerations) followed by the

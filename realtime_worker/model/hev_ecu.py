@@ -37,6 +37,8 @@ from realtime_worker.model.battery import Battery
 from realtime_worker.model.ecms import ECMS, ecms_costs
 from realtime_worker.model.ice import Ice, IceState
 from realtime_worker.model.params import EmParams, StrategyParams
+from realtime_worker.model.schedule import ControlSchedule
+from realtime_worker.model.soc_control import effective_soc, soc_control_power_w
 
 # Constants of the strategy below: engineering choices of this model tuned on the demo
 # vehicles (configs/vehicles), not figures of the paper; the thresholds the paper names are
@@ -51,42 +53,12 @@ E_DRIVE_SPEED_HYSTERESIS_MPS = 1.0
 # the ICE is started to charge or warm up only when the driveline turns it above idle by this
 IDLE_SPEED_MARGIN = 1.1
 LOAD_INCREASE_MIN_SPEED_RAD_S = 1.0  # floor of the speed in the load-increase power limit
-SOC_CONTROL_GAIN_UNIT = 0.01  # StrategyParams.soc_control_gain_w is per 1 % SOC deficit
 BOOST_MIN_GAP_NM = 1.0  # torque gaps below this are rounding, not a boost demand
 ICE_SYNC_TAU_S = 0.15  # the just-fired ICE is brought to EM speed in about this time
 # conventional ECU: ICE torque request while braking (overrun, fuel cut) ...
 CONVENTIONAL_BRAKE_TORQUE_NM = -1.0
 # ... and the lowest speed the alternator load is computed at (no division near zero)
 ALTERNATOR_MIN_SPEED_RAD_S = 50.0
-
-
-def effective_soc(s: StrategyParams, soc: float, v_mps: float, m_kin_kg: float,
-                  energy_nom_j: float) -> float:
-    """SOC plus the share ``soc_target_kinetic_share`` of the kinetic energy 1/2 m v^2 that
-    braking to rest will recuperate: what the SOC control compares with its target."""
-    return soc + s.soc_target_kinetic_share * 0.5 * m_kin_kg * v_mps * v_mps / energy_nom_j
-
-
-def soc_control_power_w(s: StrategyParams, soc_eff: float) -> float:
-    """Battery power the SOC control asks of a running ICE: > 0 charging (load increase, up
-    to load_increase_power_max_w), < 0 discharging (load reduction: the electric machine
-    takes over part of the ICE's load, up to load_reduction_power_max_w). A P controller on
-    soc_target - soc_eff with the dead band soc_control_deadband."""
-    err = s.soc_target - soc_eff
-    # within the dead band around the target: no SOC control (the paper's ICE single
-    # operation, "no ICE load increasing is necessary"); outside it from 0 W up
-    if err > s.soc_control_deadband:
-        err -= s.soc_control_deadband
-    elif err < -s.soc_control_deadband:
-        err += s.soc_control_deadband
-    else:
-        return 0.0
-    p = s.soc_control_gain_w * err / SOC_CONTROL_GAIN_UNIT
-    if p > s.load_increase_power_max_w:
-        return s.load_increase_power_max_w
-    if p < -s.load_reduction_power_max_w:
-        return -s.load_reduction_power_max_w
-    return p
 
 
 class HevMode(Enum):
@@ -111,6 +83,7 @@ class IceOnReason(IntFlag):
     CONVENTIONAL = 64  # no electric drive in this topology
     WARM_UP = 128  # coolant below StrategyParams.e_drive_min_coolant_temp_k
     ECMS = 256  # the ECMS: the ICE on costs less equivalent fuel than electric driving
+    SCHEDULE = 512  # a control schedule (model/schedule.py) has the ICE on
 
 
 class EcuOutput:
@@ -127,6 +100,7 @@ class EcuOutput:
         "t_demand_in_nm",
         "f_brake_friction_n",
         "min_input_rad_s",
+        "gear_request",
     )
 
     def __init__(self) -> None:
@@ -140,11 +114,13 @@ class EcuOutput:
         self.t_demand_in_nm = 0.0
         self.f_brake_friction_n = 0.0
         self.min_input_rad_s = 0.0
+        self.gear_request = 0  # the gear a control schedule asks for (0: the gearbox's own)
 
 
 class HevEcu:
     __slots__ = ("s", "em", "k0_max_nm", "j_ice", "j_em", "m_kin_kg", "out", "li_active",
-                 "charge_active", "ice_on_time_s", "t_ice_prev_nm", "soc_eff", "sync_tau_s")
+                 "charge_active", "ice_on_time_s", "t_ice_prev_nm", "soc_eff", "sync_tau_s",
+                 "schedule")
 
     def __init__(
         self, s: StrategyParams, em: EmParams, k0_max_nm: float, j_ice: float, j_em: float,
@@ -166,6 +142,7 @@ class HevEcu:
         self.charge_active = False
         self.ice_on_time_s = 0.0
         self.t_ice_prev_nm = 0.0
+        self.schedule: ControlSchedule | None = None  # followed instead of the modes if set
 
     def soc_effective(self, soc: float, v_mps: float, energy_nom_j: float) -> float:
         """SOC plus the share of the kinetic energy that braking to rest will recuperate."""
@@ -218,6 +195,10 @@ class HevEcu:
         The operating mode is chosen here; each mode's commands are one method below."""
         s = self.s
         o = self.out
+        sched = self.schedule
+        if sched is not None:
+            sched.advance(dt_s)
+            o.gear_request = sched.gear[sched.k]
         soc = bat.soc
         soc_eff = self.soc_effective(soc, v_mps, bat.p.energy_nom_j)
         self.soc_eff = soc_eff
@@ -251,7 +232,7 @@ class HevEcu:
             self._recuperation(o, v_mps, f_brake_dem_n, k_active, t_gen_max)
         elif not moving and f_drive_dem_n <= 0.0:
             o.f_brake_friction_n = f_brake_dem_n
-            if self._standstill_charge_wanted(soc):
+            if sched is None and self._standstill_charge_wanted(soc):
                 self._standstill_charge(o, ice, w_ice, w_em, k0_locked, ice_running,
                                         t_mot_max, t_gen_max)
                 return o
@@ -259,7 +240,12 @@ class HevEcu:
         else:
             self.charge_active = False
             ecms = s.energy_management == ECMS
-            if ecms:
+            if sched is not None:
+                o.reasons = (IceOnReason.SCHEDULE if sched.ice_wanted()
+                             else IceOnReason.NONE)
+                if t_in_dem > t_mot_max - s.start_reserve_nm:
+                    o.reasons |= IceOnReason.TORQUE
+            elif ecms:
                 o.reasons = self._ecms_reasons(t_in_dem, ice, w_em, soc, soc_eff, bat,
                                                ice_running, t_mot_max, t_gen_max)
             else:
@@ -271,7 +257,12 @@ class HevEcu:
                 self._ice_start(o, t_in_dem, ice, w_ice, w_em, ice_running, t_mot_max,
                                 t_gen_max)
             else:
-                if ecms:
+                if sched is not None:
+                    t_ice_max = self._ice_torque_max(ice, w_ice)
+                    t_ice = sched.ice_torque_nm()
+                    self._set_split(o, t_in_dem, t_ice if t_ice < t_ice_max else t_ice_max,
+                                    t_mot_max, t_gen_max)
+                elif ecms:
                     self._ecms_split(o, dt_s, t_in_dem, ice, w_ice, w_em, soc_eff, bat,
                                      t_mot_max, t_gen_max)
                 else:
@@ -503,7 +494,12 @@ class HevEcu:
                                     t_mot_max, t_gen_max, t_ice_max)
         if math.isinf(best):  # no split within the limits: the ICE carries what it can
             t_ice = t_in_dem if t_in_dem < t_ice_max else t_ice_max
-        t_ice = self._rate_limited(dt_s, t_ice)
+        self._set_split(o, t_in_dem, self._rate_limited(dt_s, t_ice), t_mot_max, t_gen_max)
+
+    def _set_split(self, o: EcuOutput, t_in_dem: float, t_ice: float, t_mot_max: float,
+                   t_gen_max: float) -> None:
+        """The ICE at ``t_ice``, the EM the rest of the demand (within its limits)."""
+        o.ice_enable = True
         t_em = t_in_dem - t_ice
         self.t_ice_prev_nm = t_ice
         o.mode = (HevMode.LOAD_INCREASE if t_em < -BOOST_MIN_GAP_NM else

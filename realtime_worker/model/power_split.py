@@ -17,7 +17,7 @@ meaning carries over (live-editable the same way):
 * the ICE runs on its optimal operating line (model/ice_lines.py) at the power the wheels and
   the SOC controller ask for: MG1 holds the line's speed (a computed-torque speed control on
   the carrier), the ICE gets the line's torque;
-* SOC control: the P2's (``hev_ecu.soc_control_power_w`` on ``hev_ecu.effective_soc``, the
+* SOC control: the P2's (``soc_control.soc_control_power_w`` on ``soc_control.effective_soc``, the
   SOC plus the share ``soc_target_kinetic_share`` of the kinetic energy braking will bring
   back): the charging (or, negative, discharging) power is added to the ICE's; below
   ``soc_edrive_min`` the ICE runs whatever the power;
@@ -39,18 +39,13 @@ from realtime_worker.model.drivetrain import Coupling, DrivetrainState
 from realtime_worker.model.energy import Energy
 from realtime_worker.model.gearbox import Gearbox, ShiftPhase
 from realtime_worker.model.gearbox_oil import GearboxOil, GearboxOilSetup
-from realtime_worker.model.hev_ecu import (
-    EcuOutput,
-    HevMode,
-    IceOnReason,
-    effective_soc,
-    soc_control_power_w,
-)
+from realtime_worker.model.hev_ecu import EcuOutput, HevMode, IceOnReason
 from realtime_worker.model.ice import Ice, IceState
 from realtime_worker.model.ice_lines import optimal_line
 from realtime_worker.model.maps import Table1D
 from realtime_worker.model.params import EmParams, PlanetaryParams, StrategyParams, VehicleParams
 from realtime_worker.model.planetary import SplitDynamics, torque_shares
+from realtime_worker.model.soc_control import effective_soc, soc_control_power_w
 from realtime_worker.model.two_shaft import TwoShaftDynamics
 
 # Engineering choices of this strategy (not figures of a source):

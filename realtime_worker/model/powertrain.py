@@ -155,6 +155,7 @@ class ClutchedDriveline:
 
     def _shift(self, dt_s: float, v_mps: float, pedal_accel: float, o: EcuOutput) -> None:
         """Gearbox ECU: shift decisions and driving-clutch capacities."""
+        self.gearbox.gear_request = o.gear_request
         self.gearbox.update(dt_s, v_mps, self.drive.w_em, pedal_accel, o.t_demand_in_nm,
                             o.min_input_rad_s, o.open_driveline,
                             pedal_accel > ACCELERATING_PEDAL)

@@ -47,6 +47,7 @@ from realtime_worker.model.p2 import ParallelP2
 from realtime_worker.model.params import DriverParams, StrategyParams, Topology, VehicleParams
 from realtime_worker.model.power_split import PowerSplit
 from realtime_worker.model.powertrain import Powertrain
+from realtime_worker.model.schedule import ControlSchedule
 from realtime_worker.model.series import Series
 
 __all__ = ["CHANNELS", "CHANNEL_INDEX", "Channel", "POWERTRAINS", "Simulation", "state_names"]
@@ -163,6 +164,14 @@ class Simulation:
     @property
     def strategy(self) -> StrategyParams | None:
         return self.powertrain.strategy
+
+    def set_control_schedule(self, schedule: ControlSchedule) -> None:
+        """Offline: the P2's HEV-ECU follows ``schedule`` (model/schedule.py) from now on."""
+        pt = self.powertrain
+        if not isinstance(pt, ParallelP2):
+            raise ValueError(f"vehicle {self.vp.name!r}: a control schedule needs a parallel "
+                             f"P2, not {self.vp.topology.value}")
+        pt.ecu.schedule = schedule
 
     # -- bench link ---------------------------------------------------------------------------
     def set_measured_ice(self, torque_nm: float, fuel_rate_kg_s: float, running: bool) -> None:

@@ -26,11 +26,9 @@ Pure numpy; ``solve`` of the NEDC takes seconds.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,10 +36,10 @@ from numpy.typing import NDArray
 
 from realtime_worker.model import vehicle
 from realtime_worker.model.cycles import Cycle
-from realtime_worker.model.ecms import ECMS
 from realtime_worker.model.em import ETA_FLOOR
 from realtime_worker.model.maps import Extrapolation, Table1D, Table2D
 from realtime_worker.model.params import EmParams, Topology, VehicleParams
+from realtime_worker.model.schedule import ControlSchedule
 
 Array = NDArray[np.float64]
 # cost of an infeasible choice (finite, so that interpolating the cost-to-go stays defined)
@@ -125,6 +123,8 @@ class StepOptions:
     t_ice_nm: Array
     t_em_nm: Array  # the EM (P2) / MG2 (power split)
     w_in_rad_s: Array  # the gearbox input (P2) / the ICE (power split)
+    # the stored energy an ICE start into this control takes from the battery (0: none)
+    start_j: Array = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -279,8 +279,24 @@ class P2Problem(_Problem):
         if not gears:
             raise DpError(f"cycle {self.cycle.name!r} at {k * dt:.0f} s: no gear and split "
                           f"delivers {f_wheel:.0f} N at {vm * 3.6:.1f} km/h")
-        return self._pack(gears, ons, t_ices, t_ems, ws, fuels,
-                          p_el_w(em, np.asarray(t_ems), np.asarray(ws)))
+        o = self._pack(gears, ons, t_ices, t_ems, ws, fuels,
+                       p_el_w(em, np.asarray(t_ems), np.asarray(ws)))
+        o.start_j = np.where(o.ice_on, self._start_j(o.w_in_rad_s), 0.0)
+        return o
+
+    def _start_j(self, w: Array) -> Array:
+        """The stored energy of an ICE start at input speed ``w``: the EM brings the crank's
+        inertia J to w through K0 slipping at its start capacity T (the forward model's ICE
+        start); a clutch that slips against a constant speed dissipates as much as it gives
+        the inertia, so the EM delivers J w^2 (half into the crank, which is lost again when
+        the ICE stops, half as heat) over J w / T, at its electrical power for T at w, from
+        the battery through its discharge efficiency (Eq. 11)."""
+        vp = self.vp
+        assert vp.em is not None and vp.battery is not None and vp.strategy is not None
+        t_k0 = vp.strategy.k0_start_capacity_nm
+        j = vp.ice.inertia_kg_m2
+        return (p_el_w(vp.em, np.full_like(w, t_k0), w) * j * w / t_k0
+                / vp.battery.eta_discharge)
 
 
 class SplitProblem(_Problem):
@@ -386,6 +402,11 @@ def _feasible(prob: _Problem, o: StepOptions, soc: Array) -> NDArray[np.bool_]:
     return (p <= dis) & (-p <= chg)
 
 
+def _starts(o: StepOptions) -> Array:
+    """Each control's start energy (zeros when the topology books none)."""
+    return o.start_j if len(o.start_j) == len(o.fuel_kg) else np.zeros(len(o.fuel_kg))
+
+
 def solve(vp: VehicleParams, cycle: Cycle, grid: DpGrid | None = None) -> DpResult:
     """The fuel-optimal controls of ``vp`` on ``cycle`` (backward recursion on the SOC grid,
     then the forward pass from the start SOC, re-optimising each step at the exact SOC)."""
@@ -400,27 +421,36 @@ def solve(vp: VehicleParams, cycle: Cycle, grid: DpGrid | None = None) -> DpResu
     lo, hi = max(bat.soc_min, s0 - span), min(bat.soc_max, s0 + span)
     soc = np.linspace(lo, hi, grid.soc_points)
     opts = [prob.options(k) for k in range(prob.n)]
-    # cost-to-go at each step boundary on the grid
-    j_next = terminal_cost_kg(vp, soc, s0)
+    # cost-to-go at each step boundary on the grid, for the ICE off / on in the step before
+    # (a start into an ICE-on control takes its start energy from the battery)
+    j_next = [terminal_cost_kg(vp, soc, s0)] * 2
     togo = [j_next]
     for k in range(prob.n - 1, -1, -1):
         o = opts[k]
-        nxt = soc[:, None] + o.d_energy_j[None, :] / e_nom
-        cost = o.fuel_kg[None, :] + np.interp(nxt, soc, j_next)
-        bad = (nxt < lo) | (nxt > hi) | ~_feasible(prob, o, soc)
-        cost[bad] = INFEASIBLE_KG
-        j_next = np.minimum(cost.min(axis=1), INFEASIBLE_KG)
+        base = soc[:, None] + o.d_energy_j[None, :] / e_nom
+        feasible = _feasible(prob, o, soc)
+        j_now = []
+        for was_on in (False, True):
+            nxt = base if was_on else base - _starts(o)[None, :] / e_nom
+            cost = o.fuel_kg[None, :] + np.where(o.ice_on[None, :], np.interp(nxt, soc, j_next[1]),
+                                                 np.interp(nxt, soc, j_next[0]))
+            cost[(nxt < lo) | (nxt > hi) | ~feasible] = INFEASIBLE_KG
+            j_now.append(np.minimum(cost.min(axis=1), INFEASIBLE_KG))
+        j_next = j_now
         togo.append(j_next)
     togo.reverse()
-    # forward: the best control at the exact SOC
+    # forward: the best control at the exact SOC, from rest with the ICE off
     s = s0
+    was_on = False
     socs = [s]
     fuel = 0.0
     pick: list[int] = []
     for k in range(prob.n):
         o = opts[k]
-        nxt = s + o.d_energy_j / e_nom
-        cost = o.fuel_kg + np.interp(nxt, soc, togo[k + 1])
+        nxt = s + (o.d_energy_j - (0.0 if was_on else _starts(o))) / e_nom
+        ahead = togo[k + 1]
+        cost = o.fuel_kg + np.where(o.ice_on, np.interp(nxt, soc, ahead[1]),
+                                    np.interp(nxt, soc, ahead[0]))
         bad = (nxt < lo) | (nxt > hi) | ~_feasible(prob, o, np.array([s]))[0]
         cost[bad] = INFEASIBLE_KG
         u = int(np.argmin(cost))
@@ -430,6 +460,7 @@ def solve(vp: VehicleParams, cycle: Cycle, grid: DpGrid | None = None) -> DpResu
         pick.append(u)
         fuel += float(o.fuel_kg[u])
         s = float(nxt[u])
+        was_on = bool(o.ice_on[u])
         socs.append(s)
 
     def col(name: str) -> Any:
@@ -441,107 +472,8 @@ def solve(vp: VehicleParams, cycle: Cycle, grid: DpGrid | None = None) -> DpResu
                     grid)
 
 
-# -- the report: DP beside the rule-based HEV-ECU ---------------------------------------------
-def gap_report(vehicles: list[str], cycles: list[str], out_dir: Path, dt_s: float = 0.001,
-               grid: DpGrid | None = None, plots: bool = True) -> list[dict[str, Any]]:
-    """The ``optimal`` command: per vehicle and cycle the DP's fuel and the rule-based ECU's
-    (the forward model at ``dt_s``, raw and SOC-corrected), for a P2 also the ECMS's, the gaps
-    in %, in ``optimal.json`` / ``optimal.md``, and the SOC trajectories in
-    ``optimal_soc.png``."""
-    from realtime_worker.contract.runspec import parse_spec
-    from realtime_worker.io.cycle_files import resolve_cycle
-    from realtime_worker.io.vehicle_files import load_vehicle, vehicle_path
-    from realtime_worker.model.channels import CHANNEL_INDEX
-    from realtime_worker.offline.simulate import run_cycle
-
-    rows: list[dict[str, Any]] = []
-    traces: list[tuple[str, Array, Array, list[tuple[str, Array, Array]]]] = []
-    it, isoc = CHANNEL_INDEX["time_s"], CHANNEL_INDEX["soc"]
-    for name in vehicles:
-        path = Path(name) if Path(name).is_file() else vehicle_path(name)
-        vp = load_vehicle(path)
-        for cyc_name in cycles:
-            spec = parse_spec({"cycle": cyc_name, "vehicle": vp.name}, "optimal")
-            r = solve(vp, resolve_cycle(spec.cycle_name, spec.cycle_slice, None), grid)
-            rb = run_cycle(vp, resolve_cycle(spec.cycle_name, spec.cycle_slice, None), dt_s,
-                           10.0)
-            s = rb.summary
-            corr = s["fuel_l_per_100km_soc_corrected"]
-            row = {
-                **r.summary(),
-                "rule_based_l_per_100km": s["fuel_l_per_100km"],
-                "rule_based_l_per_100km_soc_corrected": corr,
-                "rule_based_soc_end": s["soc_end"],
-                "rule_based_dt_s": dt_s,
-                "gap_pct": _gap(corr, r.fuel_l_per_100km),
-                "ecms_l_per_100km": None, "ecms_l_per_100km_soc_corrected": None,
-                "ecms_soc_end": None, "ecms_gap_pct": None,
-            }
-            runs = [("rule-based HEV-ECU", rb.rows)]
-            if vp.topology is Topology.PARALLEL_P2:  # the P2's other energy management
-                ec = run_cycle(vp, resolve_cycle(spec.cycle_name, spec.cycle_slice, None),
-                               dt_s, 10.0, params={"energy_management": ECMS})
-                ecorr = ec.summary["fuel_l_per_100km_soc_corrected"]
-                row.update(ecms_l_per_100km=ec.summary["fuel_l_per_100km"],
-                           ecms_l_per_100km_soc_corrected=ecorr,
-                           ecms_soc_end=ec.summary["soc_end"],
-                           ecms_gap_pct=_gap(ecorr, r.fuel_l_per_100km))
-                runs.append(("ECMS", ec.rows))
-            rows.append(row)
-            t_dp = np.arange(len(r.soc)) * r.grid.dt_s
-            fwd = [(label, np.array([x[it] for x in rr]), np.array([x[isoc] for x in rr]))
-                   for label, rr in runs]
-            traces.append((f"{vp.name} on {cyc_name}", t_dp, r.soc, fwd))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "optimal.json").write_text(json.dumps(rows, indent=2) + "\n")
-    (out_dir / "optimal.md").write_text(format_gap(rows) + "\n")
-    if plots:
-        _plot_soc(out_dir / "optimal_soc.png", traces)
-    return rows
-
-
-def _gap(corrected: float | None, dp_l: float) -> float | None:
-    return 100.0 * (corrected / dp_l - 1.0) if corrected is not None else None
-
-
-def format_gap(rows: list[dict[str, Any]]) -> str:
-    def f(v: float | None, spec: str) -> str:
-        return "-" if v is None else format(v, spec)
-
-    lines = ["| vehicle | cycle | DP l/100 km (SOC end) | rule-based l/100 km, SOC-corr. "
-             "(SOC end) | over DP | ECMS l/100 km, SOC-corr. (SOC end) | over DP |",
-             "|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(
-            f"| {r['vehicle']} | {r['cycle']} | {r['fuel_l_per_100km']:.2f} "
-            f"({r['soc_end']:.3f} from {r['soc_start']:.3f}) | "
-            f"{r['rule_based_l_per_100km']:.2f}, "
-            f"{f(r['rule_based_l_per_100km_soc_corrected'], '.2f')} "
-            f"({r['rule_based_soc_end']:.3f}) | {f(r['gap_pct'], '+.1f')} % | "
-            + (f"{r['ecms_l_per_100km']:.2f}, {f(r['ecms_l_per_100km_soc_corrected'], '.2f')} "
-               f"({r['ecms_soc_end']:.3f}) | {f(r['ecms_gap_pct'], '+.1f')} % |"
-               if r["ecms_l_per_100km"] is not None else "(P2 only) | |"))
-    return "\n".join(lines)
-
-
-def _plot_soc(path: Path,
-              traces: list[tuple[str, Array, Array, list[tuple[str, Array, Array]]]]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(len(traces), 1, figsize=(10, 3.2 * len(traces)), squeeze=False)
-    for ax, (label, t_dp, soc_dp, fwd) in zip(axes[:, 0], traces, strict=True):
-        for name, t, soc in fwd:
-            ax.plot(t, soc, label=f"{name} (forward model)", lw=1.0)
-        ax.plot(t_dp, soc_dp, label="dynamic programming (optimum)", lw=1.0, color="k")
-        ax.axhline(soc_dp[0], color="0.6", lw=0.6, ls="--")
-        ax.set_title(label)
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("SOC [-]")
-        ax.legend(loc="best", fontsize=8)
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def schedule_of(r: DpResult) -> ControlSchedule:
+    """The DP's decisions as the control schedule a P2's HEV-ECU follows (model/schedule.py):
+    its gear, ICE on/off and ICE torque of each of its steps."""
+    return ControlSchedule(r.grid.dt_s, [int(g) for g in r.gear], [bool(x) for x in r.ice_on],
+                           [float(t) for t in r.t_ice_nm])

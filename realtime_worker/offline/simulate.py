@@ -31,6 +31,7 @@ from realtime_worker.model.cycles import Cycle
 from realtime_worker.model.hev_ecu import HevMode
 from realtime_worker.model.params import VehicleParams
 from realtime_worker.model.results import RunSummary
+from realtime_worker.model.schedule import ControlSchedule
 from realtime_worker.model.simulation import CHANNEL_INDEX, CHANNELS, Simulation, state_names
 from realtime_worker.setup.build import IceChoice, RunFmu, build_simulation, ice_choice
 
@@ -51,12 +52,14 @@ def run_cycle(
     ice: IceChoice | None = None,
     params: Mapping[str, Any] | None = None,
     known_only: bool = False,
+    schedule: ControlSchedule | None = None,
 ) -> RunOutput:
     """Simulate ``cycle`` with ``vp``; returns the summary and the decimated samples.
 
     ``ice``: the ICE model choice (None = map ICE). A wrong FMU/mapping raises before step 1.
     ``params``: live parameter values the run starts with (as a RunSpec's ``params``);
-    ``known_only``: skip those this vehicle lacks (the conventional twin has no strategy).
+    ``known_only``: skip those this vehicle lacks (the conventional twin has no strategy);
+    ``schedule``: the P2's HEV-ECU follows it (a DP's decisions replayed, offline/dp.py).
     """
     if ice is None:
         sim = Simulation(vp, cycle, dt_s)
@@ -66,6 +69,8 @@ def run_cycle(
     try:
         if params:
             apply_params(sim, params, known_only)
+        if schedule is not None:
+            sim.set_control_schedule(schedule)
         out = _run(sim, cycle, dt_s, output_rate_hz, progress, label or vp.name)
         # FMU round trip per step (ice fmu), else None: is it affordable at 1 kHz?
         out.summary["fmu_step"] = link.cost() if link is not None else None

@@ -73,14 +73,16 @@ def test_dp_finds_the_brute_force_optimum_of_a_short_cycle(name: str) -> None:
     # every sequence at its exact SOC, the objective the DP minimises: fuel + the end's cost
     best, best_hard = np.inf, np.inf
     for seq in itertools.product(*(range(n) for n in sizes)):
-        s, fuel, ok = s0, 0.0, True
+        s, fuel, ok, was_on = s0, 0.0, True, False
         for o, u in zip(opts, seq, strict=True):
             p = o.p_el_w[u]
             if p > bat.discharge_power_limit(s) or -p > bat.charge_power_limit(s):
                 ok = False
                 break
-            s += o.d_energy_j[u] / e_nom
+            start = o.start_j[u] if len(o.start_j) and not was_on else 0.0
+            s += (o.d_energy_j[u] - start) / e_nom
             fuel += o.fuel_kg[u]
+            was_on = bool(o.ice_on[u])
         if ok:
             best = min(best, fuel + terminal_cost_kg(p2, s, s0))
             if s >= s0:
@@ -92,6 +94,21 @@ def test_dp_finds_the_brute_force_optimum_of_a_short_cycle(name: str) -> None:
     assert r.soc[-1] >= s0 - 1e-5  # the grid spacing
     assert r.fuel_kg == pytest.approx(best_hard, rel=5e-3)
     assert r.ice_on.any()
+
+
+def test_p2_start_energy_by_hand() -> None:
+    """The EM brings the crank (J) to w through K0 slipping at its start capacity T: J w^2
+    delivered (half the crank's kinetic energy, half clutch heat) at T w / eta_motor(w, T),
+    from the battery through eta_discharge. Every ICE-on control of a moving step carries
+    it at its input speed, the ICE-off ones nothing."""
+    p2 = load_vehicle(vehicle_path("golf_gte_p2"))
+    assert p2.em is not None and p2.battery is not None and p2.strategy is not None
+    prob = problem(p2, _launch(), DpGrid())
+    w, t = 200.0, p2.strategy.k0_start_capacity_nm
+    want = (p2.ice.inertia_kg_m2 * w * w / p2.em.eff_motor(w, t) / p2.battery.eta_discharge)
+    assert prob._start_j(np.array([w]))[0] == pytest.approx(want, rel=1e-9)  # type: ignore[attr-defined]
+    o = prob.options(4)
+    assert np.all(o.start_j[~o.ice_on] == 0.0) and np.all(o.start_j[o.ice_on] > 0.0)
 
 
 @pytest.mark.parametrize("name", ["golf_gte_p2", "prius3_power_split"])
@@ -112,6 +129,28 @@ def test_dp_beats_the_rule_based_ecu_on_the_nedc(name: str) -> None:
     assert r.fuel_l_per_100km < rb["fuel_l_per_100km_soc_corrected"]
     # ... by a margin of the size the literature reports for rule-based strategies
     assert r.fuel_l_per_100km > 0.7 * rb["fuel_l_per_100km_soc_corrected"]
+
+
+def test_the_dps_decisions_replayed_through_the_forward_model() -> None:
+    """The P2's DP decisions (gear, ICE on, ICE torque) as the HEV-ECU's control schedule on
+    the NEDC at dt 1 ms: the forward model follows the trace, starts the ICE about as often
+    as the DP (the EM's torque limit may add starts, the start lead may join two on-phases
+    a short stop apart), costs at least what the DP says (it
+    has the clutch slip, shift and sync losses the DP leaves out) and still beats the
+    rule-based ECU in the same model."""
+    from realtime_worker.io.cycle_files import resolve_cycle
+    from realtime_worker.offline.dp import schedule_of
+    from realtime_worker.offline.simulate import run_cycle
+
+    p2 = load_vehicle(vehicle_path("golf_gte_p2"))
+    r = solve(p2, resolve_cycle("nedc"))
+    rp = run_cycle(p2, resolve_cycle("nedc"), 0.001, 10.0, schedule=schedule_of(r)).summary
+    rb = run_cycle(p2, resolve_cycle("nedc"), 0.001, 10.0).summary
+    assert rp["trace_violation_share"] == 0.0
+    dp_starts = int((~r.ice_on[:-1] & r.ice_on[1:]).sum()) + int(r.ice_on[0])
+    assert abs(rp["ice_starts"] - dp_starts) <= 3
+    assert rp["fuel_l_per_100km_soc_corrected"] >= r.fuel_l_per_100km
+    assert rp["fuel_l_per_100km_soc_corrected"] < rb["fuel_l_per_100km_soc_corrected"]
 
 
 def test_dp_refuses_what_it_does_not_model() -> None:
