@@ -144,7 +144,8 @@ def create_app(settings: Settings, link: BenchLink | None = None,
         svc = Services(settings=settings, repo=repo, link=the_link, fleet=fleet, hub=hub,
                        copies=copies,
                        cycles=CycleStore(settings.cycles_dir, settings.uploads_dir),
-                       fmus=FmuStore(settings.fmus_dir, settings.fmu_platform),
+                       fmus=FmuStore(settings.fmus_dir, settings.fmu_platform,
+                                     settings.fmu_probe_timeout_s),
                        limiter=RateLimiter(settings.command_rate_per_s, settings.command_burst),
                        bridge=bridge, login=LoginGuard(settings))
         svc.first_login_url = bootstrap_first_user(repo, settings)

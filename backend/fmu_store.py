@@ -10,7 +10,10 @@ An upload is refused, with every reason found, unless it is a zip archive whose
 modelDescription.xml fmpy reads and validates, of an FMI version the ICE slot runs, with a
 co-simulation interface, with a binary for the workers' platform, and whose variables fit
 the mapping YAML uploaded with it (``realtime_worker.io.fmu_ice.check_model_description``,
-the check the worker runs again before a run).
+the check the worker runs again before a run). When it also has a binary for the backend's
+own platform, it is tried in a probe process (``realtime_worker.io.fmu_probe``: load,
+instantiate, initialise, a few steps, terminate): an FMU that crashes, fails or hangs there
+is refused with what happened and where; the backend's process never loads it.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from realtime_worker.io.fmu_ice import (
     check_model_description,
     parse_mapping,
 )
+from realtime_worker.io.fmu_probe import DEFAULT_TIMEOUT_S, FmuProbeFailed, probe_fmu
 
 
 class FmuInvalid(ValueError):
@@ -54,8 +58,10 @@ def _platforms(path: Path) -> tuple[str, ...]:
     return tuple(supported_platforms(str(path)))
 
 
-def check_fmu(path: Path, mapping_yaml: str, platform: str) -> FmuFacts:
-    """Check the FMU file at ``path`` with its mapping; raises FmuInvalid naming each problem."""
+def check_fmu(path: Path, mapping_yaml: str, platform: str,
+              probe_timeout_s: float = DEFAULT_TIMEOUT_S) -> FmuFacts:
+    """Check the FMU file at ``path`` with its mapping, and probe it if it has a binary for
+    this machine (``probe_timeout_s``); raises FmuInvalid naming each problem."""
     if not zipfile.is_zipfile(path):
         raise FmuInvalid(["not a zip archive (an FMU is a zip file holding "
                           "modelDescription.xml and its binaries)"])
@@ -83,15 +89,29 @@ def check_fmu(path: Path, mapping_yaml: str, platform: str) -> FmuFacts:
                             f"{', '.join(found) or 'none'})")
     if problems:
         raise FmuInvalid(problems)
-    return FmuFacts(md.fmiVersion, str(md.modelName or ""), _platforms(path))
+    found = _platforms(path)
+    if _own_platform() in found:
+        try:
+            probe_fmu(path, mapping, probe_timeout_s, label="upload")
+        except FmuProbeFailed as exc:
+            raise FmuInvalid([f"tried in a probe process: {exc.reason}"]) from None
+    return FmuFacts(md.fmiVersion, str(md.modelName or ""), found)
+
+
+def _own_platform() -> str:
+    from fmpy import platform
+
+    return str(platform)
 
 
 class FmuStore:
     """``data/fmus/<sha256>.fmu``: checked uploads, read back for the worker."""
 
-    def __init__(self, folder: Path, platform: str) -> None:
+    def __init__(self, folder: Path, platform: str,
+                 probe_timeout_s: float = DEFAULT_TIMEOUT_S) -> None:
         self.folder = folder
         self.platform = platform
+        self.probe_timeout_s = probe_timeout_s
 
     def path(self, sha256: str) -> Path:
         return self.folder / f"{sha256}.fmu"
@@ -105,7 +125,7 @@ class FmuStore:
         try:
             with os.fdopen(fd, "wb") as f:
                 f.write(data)
-            facts = check_fmu(tmp, mapping_yaml, self.platform)
+            facts = check_fmu(tmp, mapping_yaml, self.platform, self.probe_timeout_s)
             sha = hashlib.sha256(data).hexdigest()
             tmp.replace(self.path(sha))
             return sha, facts

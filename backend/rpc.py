@@ -40,8 +40,9 @@ def error_of(raw_reply: Any) -> tuple[str, str] | None:
 
 
 def call(svc: Services, bench: str, method: str, payload: dict[str, Any],
-         caller: str | None = None) -> Any:
-    reply = as_dict(svc.link.call(bench, method, payload, svc.settings.rpc_timeout_s,
+         caller: str | None = None, extra_s: float = 0.0) -> Any:
+    """The worker's result, or an HTTPException; waits ``rpc_timeout_s`` (+ ``extra_s``)."""
+    reply = as_dict(svc.link.call(bench, method, payload, svc.settings.rpc_timeout_s + extra_s,
                                   caller=caller))
     err = error_of(reply)
     if err is not None:

@@ -79,6 +79,11 @@ class Settings(BaseSettings):
     # an FMU must hold a binary (fmpy's platform names: linux64, win64, darwin64, ...)
     fmu_max_bytes: int = Field(default=MAX_FMU_BYTES, gt=0, le=MAX_FMU_BYTES)
     fmu_platform: str = Field(default="linux64", pattern=r"^[a-z0-9_-]{1,32}$")
+    # An upload with a binary for the backend's own platform is tried in a probe process
+    # (realtime_worker/io/fmu_probe.py) for at most this long; a start with an FMU waits this
+    # much longer than rpc_timeout_s (its worker probes it once per boot: keep this at least
+    # the workers' own fmu_probe_timeout_s)
+    fmu_probe_timeout_s: float = Field(default=30.0, gt=0, le=600)
     command_rate_per_s: float = Field(default=5.0, gt=0)
     command_burst: int = Field(default=10, gt=0)
     live_rate_hz: float = Field(default=20.0, gt=0, le=100)

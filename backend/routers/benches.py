@@ -134,8 +134,11 @@ def start_run(bench: BenchName, body: RunSpec, user: Operator, svc: ServicesDep)
         payload["cycle_csv"] = cycle_csv
     if fmu is not None:
         payload["fmu_bytes"], payload["fmu_mapping"] = fmu
+    # the worker tries an FMU in a probe process before it loads it (once per worker boot)
+    probe_s = svc.settings.fmu_probe_timeout_s if fmu is not None else 0.0
     try:
-        started = as_dict(call(svc, bench, "start", payload, caller=user.username))
+        started = as_dict(call(svc, bench, "start", payload, caller=user.username,
+                               extra_s=probe_s))
     except HTTPException:
         svc.repo.delete_run(run_id)  # a refused start is not a run
         svc.fleet.release_lock(bench, user.username)

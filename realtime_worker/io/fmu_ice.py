@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -187,49 +188,67 @@ def check_model_description(fmu_path: Path, mapping: FmuMapping) -> Any:
     return md
 
 
+def _no_stage(what: str) -> None:
+    """FmuIce's ``stage`` when nobody listens."""
+
+
 class FmuIce:
     """An FMI 2.0 or 3.0 co-simulation engine behind the ICE interface.
 
     ``FmuIce(path, mapping, start_time_s=0.0)`` validates, extracts and initialises the FMU;
     ``step(t_s, dt_s, inputs)`` sets the mapped inputs at t_s, advances to t_s + dt_s and
     returns the outputs there. ``close()`` (or a ``with`` block) frees the FMU and its files.
+    ``stage`` (optional) is told each step of loading and closing before it is taken.
     """
 
-    def __init__(self, path: Path, mapping: FmuMapping, start_time_s: float = 0.0) -> None:
+    def __init__(self, path: Path, mapping: FmuMapping, start_time_s: float = 0.0,
+                 stage: Callable[[str], None] | None = None) -> None:
         from fmpy import extract
         from fmpy.fmi2 import FMU2Slave  # type: ignore[import-untyped]
         from fmpy.fmi3 import FMU3Slave  # type: ignore[import-untyped]
 
         self._path = Path(path)
+        # ``stage`` hears what comes next, in FMI terms (fmu_probe.py names where an FMU died)
+        self._stage = stage or _no_stage
         md = check_model_description(self._path, mapping)
         fmi3 = md.fmiVersion == "3.0"
+        self.fmi = "fmi3" if fmi3 else "fmi2"  # the prefix of this FMU's FMI functions
         vr = {v.name: v.valueReference for v in md.modelVariables}
         self._in_signals = tuple(mapping.inputs)
         self._in_vrs = [vr[mapping.inputs[s]] for s in self._in_signals]
         self._out_signals = tuple(mapping.outputs)
         self._out_vrs = [vr[mapping.outputs[s]] for s in self._out_signals]
+        self._stage("the extraction of the archive")
         self._unzip_dir = extract(str(self._path))
         self._fmu: Any = None
         try:
+            self._stage("the loading of its shared library")
             fmu = (FMU3Slave if fmi3 else FMU2Slave)(
                 guid=md.guid,  # FMI 3: the instantiationToken
                 unzipDirectory=self._unzip_dir,
                 modelIdentifier=md.coSimulation.modelIdentifier,
                 instanceName="hevbench_ice",
             )
+            self._stage("fmi3InstantiateCoSimulation" if fmi3 else "fmi2Instantiate")
             fmu.instantiate()
             self._fmu = fmu
             self._set = fmu.setFloat64 if fmi3 else fmu.setReal
             self._get = fmu.getFloat64 if fmi3 else fmu.getReal
             if fmi3:
+                self._stage("fmi3EnterInitializationMode")
                 fmu.enterInitializationMode(startTime=start_time_s)
             else:
+                self._stage("fmi2SetupExperiment")
                 fmu.setupExperiment(startTime=start_time_s)
+                self._stage("fmi2EnterInitializationMode")
                 fmu.enterInitializationMode()
             if mapping.parameters:
+                self._stage(f"{self.fmi}Set{'Float64' if fmi3 else 'Real'} of the parameters")
                 self._set([vr[n] for n in mapping.parameters], list(mapping.parameters.values()))
+            self._stage(f"{self.fmi}ExitInitializationMode")
             fmu.exitInitializationMode()
         except Exception:
+            self._stage = _no_stage  # the stage that failed stays the last one told
             self.close()
             raise
 
@@ -251,8 +270,10 @@ class FmuIce:
         if self._fmu is not None:
             fmu, self._fmu = self._fmu, None
             try:
+                self._stage(f"{self.fmi}Terminate")
                 fmu.terminate()
             finally:
+                self._stage(f"{self.fmi}FreeInstance")
                 fmu.freeInstance()
         if self._unzip_dir:
             shutil.rmtree(self._unzip_dir, ignore_errors=True)

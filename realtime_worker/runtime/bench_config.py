@@ -144,6 +144,10 @@ class BenchConfig(_Strict):
     zenoh: ZenohEndpoints = Field(default_factory=lambda: ZenohEndpoints())
     storage: StorageSettings = Field(default_factory=lambda: StorageSettings())
     data_dir: Path = Path("data")
+    # An FMU is tried in a probe process before the worker loads it (io/fmu_probe.py): one
+    # that does not finish load, initialisation and a few steps within this is refused. The
+    # backend's fmu_probe_timeout_s should be at least this (an FMU start waits for it).
+    fmu_probe_timeout_s: float = Field(default=20.0, gt=0.0, le=600.0)
     # Test-only: serves the ``inject_fault`` rpc. Never true on a real bench.
     allow_fault_injection: bool = False
 

@@ -8,7 +8,8 @@ loop: closing the journal, MDF4 finalisation and run.json. Errors in a start req
 The vehicle and the cycle of a start request are resolved by ``setup.run_inputs``: a
 built-in cycle name (with an optional ``@start:end`` slice) or an uploaded cycle's CSV text
 (``cycle_csv``), checked by the worker's own cycle reader; a path is refused. A stored FMU
-travels as its bytes, checked against its sha256 (``runtime/fmu_cache.py``).
+travels as its bytes, checked against its sha256; any FMU is tried in a probe process before
+it is loaded into this one (``runtime/fmu_cache.py``).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from realtime_worker.model.cycles import Cycle, CycleError
 from realtime_worker.model.results import RunSummary, completion_pct
 from realtime_worker.model.simulation import Simulation
 from realtime_worker.runtime.bench_config import BenchConfig
-from realtime_worker.runtime.fmu_cache import stored_fmu
+from realtime_worker.runtime.fmu_cache import probe_once, stored_fmu
 from realtime_worker.runtime.limits import LimitMonitor
 from realtime_worker.runtime.loop import LoopStatsSnapshot
 from realtime_worker.runtime.mdf_export import FinaliseReport
@@ -107,6 +108,8 @@ def build_run(cfg: BenchConfig, args: c.StartArgs, runs_dir: Path, store: ParamS
     if run_dir.exists():
         raise ValueError(f"run id {run_id!r} already used ({run_dir} exists)")
     dt = cfg.loop.dt_s
+    if not bench_source:  # an FMU is tried in a probe process before it is loaded here
+        probe_once(choice, cfg.fmu_probe_timeout_s, dt)
     try:
         # ice_model fmu: the FMU and its mapping are validated here (FmuMappingError is a
         # ValueError naming every problem), before anything is written; the simulation

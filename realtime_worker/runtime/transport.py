@@ -32,7 +32,7 @@ import queue
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -454,11 +454,15 @@ class PendingCommand:
 class CommandMailbox:
     """An ``RpcHandler`` that hands requests to the loop: ``mailbox(request)`` on the zenoh
     thread, ``mailbox.poll()`` (non-blocking) in the loop. A request the loop does not claim
-    within ``ack_timeout_s`` is cancelled and answered ``timeout`` (it changed nothing)."""
+    within ``ack_timeout_s`` is cancelled and answered ``timeout`` (it changed nothing); one it
+    claimed has ``ack_timeout_s`` more to be answered, plus ``extra_s`` of its method (a start
+    may probe an FMU first)."""
 
-    def __init__(self, maxsize: int = 16, ack_timeout_s: float = 0.5) -> None:
+    def __init__(self, maxsize: int = 16, ack_timeout_s: float = 0.5,
+                 extra_s: Mapping[c.RpcMethod, float] | None = None) -> None:
         self._q: queue.Queue[PendingCommand] = queue.Queue(maxsize)
         self.ack_timeout_s = ack_timeout_s
+        self._extra_s = dict(extra_s or {})
 
     def __call__(self, request: c.RpcRequest) -> c.RpcReply:
         cmd = PendingCommand(request)
@@ -473,11 +477,13 @@ class CommandMailbox:
             return c.reply_error(c.ErrorCode.TIMEOUT, f"loop did not take the command within "
                                  f"{self.ack_timeout_s} s; nothing was changed")
         # Claimed just now: the loop is applying it, give it one more period to answer.
-        if cmd._done.wait(self.ack_timeout_s):
+        more_s = self.ack_timeout_s + self._extra_s.get(request.method, 0.0)
+        if cmd._done.wait(more_s):
             assert cmd._reply is not None
             return cmd._reply
         return c.reply_error(c.ErrorCode.TIMEOUT, "loop took the command but did not answer "
-                             f"within {2 * self.ack_timeout_s} s; check status and events")
+                             f"within {self.ack_timeout_s + more_s:g} s; check status and "
+                             "events")
 
     def poll(self) -> PendingCommand | None:
         """Next claimable command or None; never blocks."""

@@ -96,7 +96,8 @@ class Worker(WorkerCommands):
         self.cfg = cfg
         self.dt_s = cfg.loop.dt_s
         self.runs_dir = Path(cfg.data_dir) / "runs"
-        self.mailbox = CommandMailbox(ack_timeout_s=1.0)
+        self.mailbox = CommandMailbox(ack_timeout_s=1.0,  # a start may probe an FMU first
+                                      extra_s={c.RpcMethod.START: cfg.fmu_probe_timeout_s})
         self.sup = Supervisor(self, cfg.safety.dyno_ramp_rad_s2, self._on_sup_event)
         self.bench = CanBench()
         vp = load_vehicle(None)
