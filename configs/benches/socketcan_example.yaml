@@ -58,4 +58,7 @@ storage:                      # free space for data_dir (a recording takes ~2 MB
   min_free_start_mb: 4096     # a start is refused below this
   low_free_mb: 2048           # during a run: warning alarm below this
   min_free_run_mb: 512        # during a run: safe stop below this
+# an FMU is tried in a probe process before it is loaded (docs/security/fmu.md); the
+# backend's HEVBENCH_FMU_PROBE_TIMEOUT_S should be at least this
+fmu_probe_timeout_s: 20.0
 allow_fault_injection: false

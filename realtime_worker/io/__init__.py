@@ -4,6 +4,7 @@
 - ``map_files``: component maps (``maps/``) -> ``model.maps`` tables.
 - ``cycle_files``: drive-cycle CSV files and the built-in cycle library (``cycles/``).
 - ``fmu_ice``: an ICE as an FMI 2.0 or 3.0 FMU with its variable-mapping YAML (fmpy).
+- ``fmu_probe``: an FMU tried in a child process before any process of ours loads it.
 - ``zenoh_config``: zenoh session settings (explicit endpoints, no multicast scouting).
 - ``yaml_unique``: YAML loading that refuses duplicate keys.
 
