@@ -27,6 +27,7 @@ import json
 import os
 import resource
 import signal
+import site
 import subprocess
 import sys
 import tempfile
@@ -69,9 +70,7 @@ def probe_fmu(path: Path, mapping: FmuMapping, timeout_s: float = DEFAULT_TIMEOU
         err_path = Path(tmp) / "stderr"
         work = Path(tmp) / "work"
         work.mkdir()
-        env = {**os.environ, "TMPDIR": str(work), "PYTHONPATH": os.pathsep.join(
-            [str(_CODE_ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep)
-                                 if p])}
+        env = {**os.environ, "TMPDIR": str(work), "PYTHONPATH": _child_pythonpath()}
         with open(err_path, "wb") as err:
             proc = subprocess.Popen(
                 [sys.executable, "-m", __name__, str(path.resolve()), repr(dt_s)],
@@ -90,6 +89,15 @@ def probe_fmu(path: Path, mapping: FmuMapping, timeout_s: float = DEFAULT_TIMEOU
     if reason is not None:
         raise FmuProbeFailed(name, reason, timed_out)
     return outputs
+
+
+def _child_pythonpath() -> str:
+    """The parent's PYTHONPATH, after the folder this code was imported from unless that is
+    a site-packages folder (the child finds it there by itself): the child runs this code,
+    whatever its working folder."""
+    own = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    sites = {*site.getsitepackages(), site.getusersitepackages()}
+    return os.pathsep.join(([] if str(_CODE_ROOT) in sites else [str(_CODE_ROOT)]) + own)
 
 
 def _kill(proc: subprocess.Popen[bytes]) -> bytes:
