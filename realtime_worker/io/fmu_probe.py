@@ -82,9 +82,8 @@ def probe_fmu(path: Path, mapping: FmuMapping, timeout_s: float = DEFAULT_TIMEOU
         except subprocess.TimeoutExpired:
             timed_out = True
             out = _kill(proc)
-        finally:
-            if proc.poll() is None:  # interrupted while waiting: the child does not outlive us
-                _kill(proc)
+        finally:  # nothing of the probe outlives it, whatever ended the wait
+            _kill(proc)
         reason, outputs = _verdict(out, proc.returncode, timed_out, timeout_s, err_path)
     if reason is not None:
         raise FmuProbeFailed(name, reason, timed_out)
@@ -101,11 +100,15 @@ def _child_pythonpath() -> str:
 
 
 def _kill(proc: subprocess.Popen[bytes]) -> bytes:
-    """SIGKILL to the child's process group; what it wrote before."""
+    """SIGKILL to the child's process group (the child, anything it started and left behind;
+    none left: nothing to do); what it wrote that was not read yet."""
     try:
         os.killpg(proc.pid, signal.SIGKILL)
     except ProcessLookupError:
         pass
+    if proc.stdout is None or proc.stdout.closed:
+        proc.wait()
+        return b""
     try:
         out, _ = proc.communicate(timeout=5.0)
     except subprocess.TimeoutExpired:  # a grandchild of its own session holds the pipe
