@@ -12,6 +12,7 @@ loopback) and a real worker process.
 from __future__ import annotations
 
 import hashlib
+import sys
 import tempfile
 import zipfile
 from collections.abc import Iterator
@@ -123,6 +124,47 @@ def test_an_error_in_the_probe_is_reported_with_its_stage(native: dict[str, Path
                                        "Cannot find shared library"), got.value.reason
     assert not got.value.timed_out
     _no_probe_left(own_tmp)
+
+
+_COUNTING: list[list[str]] = []  # while a test counts: the probe processes started
+
+
+def _count_probes(event: str, args: tuple[Any, ...]) -> None:
+    if event == "subprocess.Popen" and _COUNTING and "realtime_worker.io.fmu_probe" in args[1]:
+        _COUNTING[-1].append(str(args[1]))
+
+
+def test_the_worker_keeps_verdicts_by_sha256(native: dict[str, Path], tmp_path: Path) -> None:
+    """A good FMU is probed once per process (another file of the same bytes too), a crashing
+    one refused again without a probe; a timeout is not kept. The probe processes are
+    counted by Python's audit event for each process started."""
+    from realtime_worker.contract.runspec import IceModel
+    from realtime_worker.runtime.fmu_cache import probe_once
+    from realtime_worker.setup.build import IceChoice
+
+    def choice(path: Path) -> IceChoice:
+        return IceChoice(model=IceModel.FMU, fmu_path=path, fmu_mapping_yaml=yaml.safe_dump(GOOD))
+
+    started: list[str] = []
+    sys.addaudithook(_count_probes)
+    _COUNTING.append(started)
+    try:
+        probe_once(choice(native["good-instantiate"]), PROBE_TIMEOUT_S * 10, 0.001)
+        probe_once(choice(native["good-instantiate"]), PROBE_TIMEOUT_S * 10, 0.001)
+        twin = tmp_path / "same_bytes.fmu"
+        twin.write_bytes(native["good-instantiate"].read_bytes())
+        probe_once(choice(twin), PROBE_TIMEOUT_S * 10, 0.001)
+        assert len(started) == 1
+        for _ in range(2):
+            with pytest.raises(ValueError, match="crashed the probe process with SIGSEGV"):
+                probe_once(choice(native["segv-instantiate"]), PROBE_TIMEOUT_S * 10, 0.001)
+        assert len(started) == 2
+        for _ in range(2):
+            with pytest.raises(ValueError, match="did not finish within"):
+                probe_once(choice(native["hang-instantiate"]), PROBE_TIMEOUT_S, 0.001)
+        assert len(started) == 4
+    finally:
+        _COUNTING.remove(started)
 
 
 # ------------------------------------------------------------------ the backend's upload check
