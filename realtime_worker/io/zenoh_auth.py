@@ -24,6 +24,8 @@ listener holds the passwords of those allowed to connect to it.
 
 from __future__ import annotations
 
+import datetime
+import ipaddress
 import os
 import re
 import secrets
@@ -39,6 +41,7 @@ USRPWD_FILE = "usrpwd"
 DICTIONARY_FILE = "dictionary"
 CA_FILE, CERT_FILE, KEY_FILE = "ca.pem", "cert.pem", "key.pem"
 ROUTER = "router"
+RENEW_DAYS = 30  # ``certs --keep`` renews a certificate that expires sooner
 
 
 class CredentialsError(ValueError):
@@ -216,10 +219,43 @@ def _openssl(*args: str) -> None:
         raise CredentialsError(f"openssl {args[0]} failed: {proc.stderr.strip()[-300:]}")
 
 
+def _is_ip(host: str) -> bool:
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        return False
+    return True
+
+
+def certificate_current(folder: Path, name: str, hosts: list[str]) -> bool:
+    """Identity ``name`` in ``folder`` has a certificate signed by the folder's CA, going with
+    its key, naming exactly ``hosts`` and valid for ``RENEW_DAYS`` more days."""
+    from cryptography import x509
+    from cryptography.exceptions import InvalidSignature
+    from cryptography.hazmat.primitives.serialization import load_pem_private_key
+
+    out = folder / name
+    try:
+        cert = x509.load_pem_x509_certificate((out / CERT_FILE).read_bytes())
+        ca = x509.load_pem_x509_certificate((folder / "ca" / CA_FILE).read_bytes())
+        cert.verify_directly_issued_by(ca)
+        key = load_pem_private_key((out / KEY_FILE).read_bytes(), password=None)
+        san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    except (OSError, ValueError, TypeError, InvalidSignature, x509.ExtensionNotFound):
+        return False
+    named = set(san.get_values_for_type(x509.DNSName)) | {
+        str(a) for a in san.get_values_for_type(x509.IPAddress)}
+    wanted = {str(ipaddress.ip_address(h)) if _is_ip(h) else h for h in hosts}
+    left = cert.not_valid_after_utc - datetime.datetime.now(datetime.UTC)
+    return (key.public_key() == cert.public_key() and named == wanted
+            and left > datetime.timedelta(days=RENEW_DAYS))
+
+
 def make_certificates(folder: Path, name: str, hosts: list[str], days: int = 825) -> Path:
     """A CA in ``folder/ca`` (made once) and, for identity ``name``, ``cert.pem``/``key.pem``
     signed by it (CN = name, subjectAltName = ``hosts``: DNS names or IP addresses the others
-    connect to) plus a copy of ``ca.pem``, in ``folder/name``. Needs the ``openssl`` command."""
+    connect to) plus a copy of ``ca.pem``, in ``folder/name``; every file 0600. Needs the
+    ``openssl`` command."""
     role(name)
     ca_dir = folder / "ca"
     ca_key, ca_pem = ca_dir / "ca.key", ca_dir / CA_FILE
@@ -229,10 +265,10 @@ def make_certificates(folder: Path, name: str, hosts: list[str], days: int = 825
                  "-nodes", "-keyout", str(ca_key), "-out", str(ca_pem), "-days", "3650",
                  "-subj", "/CN=hevbench zenoh CA")
         os.chmod(ca_key, 0o600)
+        os.chmod(ca_pem, 0o600)
     out = folder / name
     out.mkdir(mode=0o700, parents=True, exist_ok=True)
-    san = ",".join(("IP:" if re.fullmatch(r"[0-9.]+|.*:.*", h) else "DNS:") + h
-                   for h in hosts)
+    san = ",".join(("IP:" if _is_ip(h) else "DNS:") + h for h in hosts)
     ext = out / "cert.ext"
     ext.write_text(f"subjectAltName={san}\nextendedKeyUsage=serverAuth,clientAuth\n"
                    "basicConstraints=CA:FALSE\n")
@@ -247,7 +283,9 @@ def make_certificates(folder: Path, name: str, hosts: list[str], days: int = 825
     finally:
         csr.unlink(missing_ok=True)
         ext.unlink(missing_ok=True)
-    (out / CA_FILE).write_bytes(ca_pem.read_bytes())
+    for f in (out / CERT_FILE, ca_dir / "ca.srl"):
+        os.chmod(f, 0o600)
+    _write_private(out / CA_FILE, ca_pem.read_text(encoding="utf-8"))
     return out
 
 

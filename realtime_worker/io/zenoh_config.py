@@ -10,9 +10,12 @@ Policy, enforced whatever a file says:
 - endpoints are ``tcp/<host>:<port>`` or ``tls/<host>:<port>``; listen endpoints are always
   explicit (a zenoh peer or router without listen endpoints listens on every interface, so one
   without any is refused);
-- a listen endpoint off loopback (an interface address, a host name, ``0.0.0.0``/``[::]``) is
-  accepted only on an authenticated link: a usrpwd ``dictionary`` (every connecting process
-  must give a listed user and password), or a ``tls/`` endpoint with mutual TLS;
+- an endpoint off loopback, connect or listen, is a link that leaves the machine: it must be
+  ``tls/`` with mutual TLS (``tls`` settings, ``mutual: true``; certificates from ``python -m
+  realtime_worker credentials certs``). Off loopback is every host that ``is_loopback`` does
+  not name: interface addresses, host names other than ``localhost`` (a container's service
+  name too: containers on one Docker network are different hosts), and the unspecified
+  address ``0.0.0.0``/``[::]`` (it listens on every interface). ``tcp/`` is for loopback only;
 - a process with a ``dictionary`` and no connect endpoints (every link is incoming: the
   backend alone, a router) applies the access control generated from the dictionary's
   identities (``zenoh_auth.access_control``);
@@ -89,6 +92,26 @@ def is_loopback(host: str) -> bool:
 def _on_loopback(ep: str) -> bool:
     m = _ENDPOINT_RE.fullmatch(ep)
     return is_loopback(m["host"]) if m else False
+
+
+CERTS_COMMAND = ("python -m realtime_worker credentials certs --dir DIR --name IDENTITY "
+                 "--host HOST")
+
+
+def _check_off_loopback(ep: str, kind: str, tls: ZenohTls | None) -> None:
+    """A link that leaves the machine: ``tls/`` with mutual TLS, or a ValueError naming ``ep``
+    and the way to make the certificates."""
+    if not ep.startswith("tls/"):
+        wanted = "tls/" + ep.removeprefix("tcp/")
+        raise ValueError(
+            f"{kind} endpoint {ep!r} is off loopback: links that leave the machine must be "
+            f"tls/ with mutual TLS: use {wanted!r} with the tls settings, or an identity "
+            f"folder with the certificates that `{CERTS_COMMAND}` makes; tcp/ is for "
+            "loopback only (127.0.0.1, localhost)")
+    if tls is None or not tls.mutual:
+        raise ValueError(
+            f"{kind} endpoint {ep!r} is off loopback: it needs mutual TLS (tls.mutual: true; "
+            f"certificates from `{CERTS_COMMAND}`)")
 
 
 class ZenohTls(BaseModel):
@@ -173,13 +196,10 @@ class ZenohSettings(BaseModel):
         if any(e.startswith("tls/") for e in self.connect + self.listen) and self.tls is None:
             raise ValueError("tls/ endpoints need the tls settings (root_ca, certificate, "
                              "private_key)")
-        for ep in self.listen:
-            mutual_tls = ep.startswith("tls/") and self.tls is not None and self.tls.mutual
-            if not _on_loopback(ep) and self.dictionary is None and not mutual_tls:
-                raise ValueError(
-                    f"listen endpoint {ep!r} is off loopback and unauthenticated: set a "
-                    "usrpwd dictionary (zenoh credentials) or use a tls/ endpoint with "
-                    "mutual TLS, or listen on 127.0.0.1")
+        for kind, endpoints in (("connect", self.connect), ("listen", self.listen)):
+            for ep in endpoints:
+                if not _on_loopback(ep):
+                    _check_off_loopback(ep, kind, self.tls)
 
     @property
     def applies_access_control(self) -> bool:

@@ -7,8 +7,10 @@ Boundary: command line only; the files and rules are ``realtime_worker.io.zenoh_
   every identity's listener dictionary;
 - ``rotate [--identity NAME ...]`` gives new passwords (all identities by default); restart
   the processes so they reopen their zenoh sessions with them;
-- ``certs --name NAME --host HOST ...`` makes the CA (once) and NAME's mutual-TLS certificate
-  for the host names / addresses the others connect to (needs ``openssl``);
+- ``certs --name NAME --host HOST ... [--keep]`` makes the CA (once) and NAME's mutual-TLS
+  certificate for the host names / addresses the others connect to (needs ``openssl``); a new
+  one each time (rotation), or with ``--keep`` only when NAME has no current one (signed by
+  the CA, for the same hosts, valid for 30 more days: docker-compose.yml's one-shot);
 - ``acl`` prints the access control of the folder's identities (a router's ``access_control``).
 """
 
@@ -38,6 +40,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--name", help="certs: the identity the certificate is for")
     p.add_argument("--host", action="append", default=[],
                    help="certs: a host name or address the others connect to, repeatable")
+    p.add_argument("--keep", action="store_true",
+                   help="certs: keep NAME's certificate if it is signed by the CA, names the "
+                        f"same hosts and is valid for {zenoh_auth.RENEW_DAYS} more days")
     p.set_defaults(func=main)
     return p
 
@@ -60,8 +65,12 @@ def main(args: argparse.Namespace) -> int:
         elif args.action == "certs":
             if not args.name or not args.host:
                 raise zenoh_auth.CredentialsError("certs: give --name and at least one --host")
-            out = zenoh_auth.make_certificates(folder, args.name, list(args.host))
-            print(f"certificate of {args.name} for {', '.join(args.host)} in {out}")
+            hosts = list(args.host)
+            if args.keep and zenoh_auth.certificate_current(folder, args.name, hosts):
+                print(f"certificate of {args.name} for {', '.join(hosts)} kept (current)")
+            else:
+                out = zenoh_auth.make_certificates(folder, args.name, hosts)
+                print(f"certificate of {args.name} for {', '.join(hosts)} in {out}")
         else:
             users = zenoh_auth.identities(folder)
             print(json.dumps(zenoh_auth.access_control(users), indent=2))

@@ -32,10 +32,12 @@ def test_defaults() -> None:
 
 @pytest.mark.parametrize(("changes", "message"), [
     ({"listen": []}, "needs explicit listen endpoints"),
-    ({"listen": ["tcp/0.0.0.0:7448"]}, "off loopback and unauthenticated"),
-    ({"listen": ["tcp/[::]:7448"]}, "off loopback and unauthenticated"),
+    ({"listen": ["tcp/0.0.0.0:7448"]}, "'tcp/0.0.0.0:7448' is off loopback.*must be tls/"),
+    ({"listen": ["tcp/[::]:7448"]}, r"'tcp/\[::\]:7448' is off loopback"),
     ({"listen": ["udp/127.0.0.1:7448"]}, "must look like tcp/"),
-    ({"listen": ["tcp/10.1.2.3:7448"]}, "off loopback and unauthenticated"),
+    ({"listen": ["tcp/10.1.2.3:7448"]}, "listen endpoint 'tcp/10.1.2.3:7448' is off loopback"),
+    ({"connect": ["tcp/10.1.2.3:7447"]}, "connect endpoint 'tcp/10.1.2.3:7447' is off loopb"),
+    ({"connect": ["tcp/zenoh:7447"]}, "use 'tls/zenoh:7447'.*credentials certs"),
     ({"listen": ["tls/127.0.0.1:7448"]}, "need the tls settings"),
     ({"overrides": {"transport/auth/usrpwd/user": "x"}}, "typed setting"),
     ({"overrides": {"transport": {"auth": {}}}}, "typed setting"),
@@ -133,7 +135,7 @@ def test_bench_file_endpoints_reads_the_zenoh_section_alone(tmp_path: Path) -> N
         with pytest.raises(ValueError, match=problem):
             bench_file_endpoints(bad)
     bad.write_text("zenoh: {listen: ['tcp/0.0.0.0:7448']}\n")  # checked as zenoh settings
-    with pytest.raises(ValueError, match="off loopback and unauthenticated"):
+    with pytest.raises(ValueError, match="'tcp/0.0.0.0:7448' is off loopback"):
         bench_file_endpoints(bad)
 
 
