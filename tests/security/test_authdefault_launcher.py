@@ -103,7 +103,7 @@ def test_plain_backend_makes_its_own_identity_and_insecure_is_loopback_only(
         assert (tmp_path / "data" / "zenoh" / "backend" / zenoh_auth.USRPWD_FILE).is_file()
         with pytest.raises(zenoh.ZError):
             zenoh.open(raw_config(f"tcp/127.0.0.1:{port}"))
-    with pytest.raises(ValueError, match="loopback only"):
+    with pytest.raises(ValueError, match="'tcp/192.0.2.1:7447' is off loopback"):
         create_app(_settings(tmp_path / "x", port, zenoh_insecure="loopback",
                              zenoh_connect=["tcp/192.0.2.1:7447"]))
 
