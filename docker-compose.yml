@@ -7,11 +7,17 @@
 #   docker compose logs backend | grep token=      # the one-time login URL (first start)
 #   open http://127.0.0.1:8000/
 #
-# Everything talks through the router (tcp/zenoh:7447, zenoh clients); multicast scouting is
-# off everywhere. Every zenoh link is authenticated: the one-shot `credentials` service makes
-# each identity's usrpwd credentials at first start (kept afterwards; rotate them with
-# `docker compose run --rm credentials python -m realtime_worker credentials rotate --dir
-# /credentials`, then restart), and each service mounts only its own identity's folder. The
+# Everything talks through the router (tls/zenoh:7447, zenoh clients); multicast scouting is
+# off everywhere. Containers on one Docker network are different hosts, so every zenoh link is
+# mutual TLS (a client certificate signed by the site CA, the router's checked against the
+# name `zenoh`) plus usrpwd: the one-shot `credentials` service makes each identity's usrpwd
+# credentials, the CA and each identity's certificate at first start and keeps them afterwards
+# (a certificate is made again when its host names change, when it expires within 30 days or
+# when the CA is new); each service mounts only its own identity's folder. Rotation
+# (docs/deployment.md): passwords `docker compose run --rm credentials sh -c "python -m
+# realtime_worker credentials rotate --dir /credentials && chown -R 1000 /credentials"`; all
+# certificates with a new CA: `docker compose run --rm credentials sh -c "rm -r
+# /credentials/ca"`, `docker compose run --rm credentials`; then `docker compose restart`. The
 # router applies the access control of docker/zenoh/router.json5. Backend and worker share no
 # volume: the backend copies finished runs from the worker over zenoh.
 
@@ -22,7 +28,9 @@ x-hevbench: &hevbench
   image: hevbench:latest
   restart: unless-stopped
 
-# An identity's credentials folder (made by the `credentials` service), read-only at /app/zenoh.
+# An identity's credentials folder (made by the `credentials` service: usrpwd, dictionary,
+# ca.pem, cert.pem, key.pem), read-only at /app/zenoh. The CA's key stays in the volume's ca/
+# folder, which only the `credentials` service mounts.
 x-identity: &identity
   type: volume
   source: zenoh-credentials
@@ -34,7 +42,22 @@ services:
     <<: *hevbench
     restart: "no"
     user: root   # writes the volume, then hands each folder to the image's user (uid 1000)
-    command: ["sh", "-c", "python -m realtime_worker credentials init --dir /credentials --backend backend --bench virtual --router && chown -R 1000 /credentials"]
+    # The certificates name the hosts the others connect to: the router `zenoh` (and the
+    # host's loopback, for workers on the host network such as worker-can0), each other
+    # service its own name.
+    command:
+      - sh
+      - -c
+      - >-
+        python -m realtime_worker credentials init --dir /credentials
+        --backend backend --bench virtual --router
+        && python -m realtime_worker credentials certs --keep --dir /credentials
+        --name router --host zenoh --host localhost --host 127.0.0.1
+        && python -m realtime_worker credentials certs --keep --dir /credentials
+        --name backend --host backend
+        && python -m realtime_worker credentials certs --keep --dir /credentials
+        --name worker-virtual --host worker-virtual
+        && chown -R 1000 /credentials
     volumes:
       - zenoh-credentials:/credentials
     healthcheck:
@@ -67,7 +90,7 @@ services:
       HEVBENCH_DATA_DIR: /app/data
       HEVBENCH_DATABASE_PATH: /app/data/hevbench.sqlite3
       HEVBENCH_ZENOH_MODE: client
-      HEVBENCH_ZENOH_CONNECT: '["tcp/zenoh:7447"]'
+      HEVBENCH_ZENOH_CONNECT: '["tls/zenoh:7447"]'
       HEVBENCH_ZENOH_IDENTITY: /app/zenoh
     volumes:
       - backend-data:/app/data
@@ -90,7 +113,7 @@ services:
     <<: *hevbench
     command: ["python", "-m", "realtime_worker", "serve", "--config", "configs/benches/virtual.yaml",
               "--data-dir", "/app/data", "--zenoh-mode", "client",
-              "--zenoh-connect", "tcp/zenoh:7447", "--zenoh-identity", "/app/zenoh"]
+              "--zenoh-connect", "tls/zenoh:7447", "--zenoh-identity", "/app/zenoh"]
     volumes:
       - worker-virtual-data:/app/data
       - {<<: *identity, volume: {subpath: worker-virtual}}
@@ -115,15 +138,17 @@ services:
   # A worker on a real bench over SocketCAN (Linux host with can0 up:
   #   ip link set can0 type can bitrate 500000 && ip link set can0 up).
   # Host network so the container sees can0; it reaches the router on the published loopback
-  # port. Copy configs/benches/socketcan_example.yaml, set `bench:` and the limits of the cell,
-  # and add `--bench <its name>` to the credentials command (identity worker-<name>; the
-  # subpath below and the router's access control name it too).
+  # port (over TLS too: the router's certificate names 127.0.0.1). Copy
+  # configs/benches/socketcan_example.yaml, set `bench:` and the limits of the cell, and add
+  # `--bench <its name>` and `&& python -m realtime_worker credentials certs --keep --dir
+  # /credentials --name worker-<name> --host <the host's name>` to the credentials command
+  # (identity worker-<name>; the subpath below and the router's access control name it too).
   # worker-can0:
   #   <<: *hevbench
   #   network_mode: host
   #   command: ["python", "-m", "realtime_worker", "serve",
   #             "--config", "configs/benches/socketcan_example.yaml", "--data-dir", "/app/data",
-  #             "--zenoh-mode", "client", "--zenoh-connect", "tcp/127.0.0.1:7447",
+  #             "--zenoh-mode", "client", "--zenoh-connect", "tls/127.0.0.1:7447",
   #             "--zenoh-identity", "/app/zenoh"]
   #   volumes:
   #     - ./data/worker-can0:/app/data

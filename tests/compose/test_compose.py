@@ -1,7 +1,8 @@
 """docker-compose.yml without Docker: validated against the compose specification by the
 `docker compose` v2 binary shipped in the `compose-go` PyPI package (`config --quiet` checks
 the file against the compose-spec JSON schema and needs no daemon), plus checks that every
-command, config file and mounted file it names exists in this repository.
+command, config file and mounted file it names exists in this repository, that every zenoh
+link (router.json5's too) is mutual TLS, and that each service mounts only its own identity.
 
 The commented SocketCAN worker is uncommented and validated too, so the example stays valid.
 """
@@ -9,6 +10,7 @@ The commented SocketCAN worker is uncommented and validated too, so the example 
 from __future__ import annotations
 
 import importlib.util
+import json
 import re
 import shlex
 import subprocess
@@ -17,6 +19,9 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+import zenoh
+
+from realtime_worker.io.zenoh_config import ZenohSettings
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "docker-compose.yml"
@@ -109,6 +114,57 @@ def test_zenoh_router_config_no_multicast() -> None:
     body = re.sub(r"//[^\n]*", "", text)
     assert re.search(r"multicast:\s*\{\s*enabled:\s*false", body), "multicast scouting must be off"
     assert 'mode: "router"' in body
+
+
+def _tls_of(identity_dir: str) -> dict[str, str]:
+    return {"root_ca": f"{identity_dir}/ca.pem", "certificate": f"{identity_dir}/cert.pem",
+            "private_key": f"{identity_dir}/key.pem"}
+
+
+def test_router_config_links_are_mutual_tls() -> None:
+    """router.json5 passes the policy hevbench's own sessions pass (ZenohSettings): it
+    listens on every interface of its container, so on tls/ only, with mutual TLS, the
+    router identity's files (its own mount) as certificate, key and CA."""
+    cfg = zenoh.Config.from_json5((REPO / "docker" / "zenoh" / "router.json5").read_text())
+    tls = json.loads(cfg.get_json("transport/link/tls"))
+    mount = "/zenoh/credentials"
+    assert {k: tls[k] for k in ("root_ca_certificate", "listen_certificate",
+                                "listen_private_key")} == {
+        "root_ca_certificate": f"{mount}/ca.pem", "listen_certificate": f"{mount}/cert.pem",
+        "listen_private_key": f"{mount}/key.pem"}
+    assert tls["connect_certificate"] == tls["listen_certificate"]
+    assert tls["verify_name_on_connect"] is True
+    settings = ZenohSettings(
+        mode="router", listen=tuple(json.loads(cfg.get_json("listen/endpoints"))),
+        connect=tuple(json.loads(cfg.get_json("connect/endpoints"))),
+        tls={**_tls_of(mount), "mutual": tls["enable_mtls"]})
+    assert settings.listen == ("tls/0.0.0.0:7447",)
+
+
+def test_services_connect_over_tls_with_only_their_own_identity() -> None:
+    """Containers on one Docker network are not loopback: every zenoh endpoint of the compose
+    file (the SocketCAN example too) passes the off-loopback policy, and each service mounts
+    only its own identity's folder of the credentials volume."""
+    svc = services(with_can_example(COMPOSE.read_text()))
+    endpoints: list[str] = []
+    for s in svc.values():
+        cmd = [str(c) for c in s.get("command") or []]
+        endpoints += [cmd[i + 1] for i, c in enumerate(cmd[:-1]) if c == "--zenoh-connect"]
+        env = s.get("environment") or {}
+        endpoints += json.loads(env.get("HEVBENCH_ZENOH_CONNECT", "[]"))
+    assert sorted(endpoints) == ["tls/127.0.0.1:7447", "tls/zenoh:7447", "tls/zenoh:7447"]
+    ZenohSettings(mode="client", connect=tuple(endpoints), tls=_tls_of("/app/zenoh"))
+    own = {"zenoh": "router", "backend": "backend", "worker-virtual": "worker-virtual",
+           "worker-can0": "worker-virtual"}  # the example: a placeholder, "worker-<its bench>"
+    for name, s in svc.items():
+        mounts = [v for v in s.get("volumes", []) if isinstance(v, dict)
+                  and v["source"] == "zenoh-credentials"]
+        if name == "credentials":
+            continue  # it makes them: the whole volume (not an identity's subpath)
+        subpaths = [(v.get("volume") or {}).get("subpath") for v in mounts]
+        assert subpaths == [own[name]], (name, subpaths)
+        assert all(v["read_only"] for v in mounts), name
+    assert svc["credentials"]["volumes"] == ["zenoh-credentials:/credentials"]
 
 
 def _python_commands(text: str) -> list[list[str]]:

@@ -7,9 +7,13 @@ its volume (named volume + subpath) or bind source, ``python`` this interpreter.
 service (the eclipse/zenoh image) is a zenoh session in router mode from Python loading
 docker/zenoh/router.json5, the file the image loads. The worker's bench YAML is used as a copy
 with only its real-time scheduling off and its own virtual CAN channel (a shared 2-core machine).
+Every zenoh link is mutual TLS as in the file (``tls/zenoh:7447`` becomes ``tls/127.0.0.1:<port>``,
+which the router's certificate from the ``credentials`` service names, as it does ``zenoh``:
+tests/security/test_deploy_site.py keeps the service names).
 Then the backend's and the worker's healthchecks must pass: the backend sees the bench alive
-through the authenticated router; an anonymous zenoh client is refused by the router; the
-router's access control is the one `credentials acl` generates for the compose identities.
+through the authenticated router; a zenoh client without a certificate, or with one but
+without a password, is refused by the router; the router's access control is the one
+`credentials acl` generates for the compose identities.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import zenoh
 
 from realtime_worker.io import zenoh_auth
 from tests.helpers import free_port, wait_for
+from tests.security.zauth_stack import raw_config
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "docker-compose.yml"
@@ -125,13 +130,17 @@ def test_compose_services_start_and_the_backend_sees_the_bench(
         site: tuple[Site, list[subprocess.Popen[bytes]]], tmp_path: Path) -> None:
     s, procs = site
     # 1. the one-shot credentials service (run twice: the second keeps the passwords)
-    for _ in range(2):
+    for again in (False, True):
         r = subprocess.run(s.command("credentials"), cwd=REPO, env=s.env("credentials"),
-                           capture_output=True, text=True, timeout=60)
+                           capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr
+        assert r.stdout.count("kept (current)") == (3 if again else 0), r.stdout
     creds = s.tmp / "volumes" / "zenoh-credentials"
     assert sorted(zenoh_auth.identities(creds)) == ["backend", "router", "worker-virtual"]
     assert all(oct(p.stat().st_mode & 0o777) == "0o600" for p in creds.glob("*/*"))
+    for name in zenoh_auth.identities(creds):  # its certificate beside its password
+        assert {p.name for p in (creds / name).iterdir()} == {
+            "usrpwd", "dictionary", "ca.pem", "cert.pem", "key.pem"}, name
 
     # 2. the router: router.json5 as the image loads it, mounts and ports mapped
     text = s.subst("zenoh", ROUTER_CONFIG.read_text())
@@ -143,13 +152,19 @@ def test_compose_services_start_and_the_backend_sees_the_bench(
         assert zenoh.Config.from_json5(text).get_json("access_control") == \
             generated.get_json("access_control"), \
             "router.json5 access_control differs from `credentials acl`: paste it again"
-        router_ep = f"tcp/127.0.0.1:{s.ports[7447]}"
-        anonymous = zenoh.Config()
-        anonymous.insert_json5("mode", '"client"')
-        anonymous.insert_json5("scouting/multicast/enabled", "false")
-        anonymous.insert_json5("connect/endpoints", json.dumps([router_ep]))
-        with pytest.raises(zenoh.ZError):
-            zenoh.open(anonymous)
+        port = s.ports[7447]
+        backend_id = creds / "backend"
+        user, password = zenoh_auth.read_credentials(backend_id / zenoh_auth.USRPWD_FILE)
+        ca = {"root_ca_certificate": str(creds / "ca" / "ca.pem")}
+        cert = {**ca, "enable_mtls": True,
+                "connect_certificate": str(backend_id / zenoh_auth.CERT_FILE),
+                "connect_private_key": str(backend_id / zenoh_auth.KEY_FILE)}
+        for ep, usrpwd, tls in ((f"tcp/127.0.0.1:{port}", (user, password), {}),  # plain TCP
+                                (f"tls/127.0.0.1:{port}", (user, password), ca),  # no cert
+                                (f"tls/127.0.0.1:{port}", (None, None), cert)):  # no password
+            with pytest.raises(zenoh.ZError):
+                zenoh.open(raw_config(ep, *usrpwd, **tls))
+        zenoh.open(raw_config(f"tls/127.0.0.1:{port}", user, password, **cert)).close()
 
         # 3. backend and worker, their commands and environments
         _start(s, "backend", s.command("backend"), procs, tmp_path / "backend.log")
