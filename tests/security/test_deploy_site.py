@@ -6,16 +6,17 @@
 
 Each host resolves the compose service names (``zenoh``, ``backend``) to their addresses, so
 the compose file's own commands, environment and healthchecks run as written
-(tests/compose/test_compose_starts.py maps mounts and ``python``); on top, what
-docs/deployment.md says for links that leave the machine: certificates from
-``credentials certs``, zenoh over ``tls/`` (mutual TLS + usrpwd) on the router's port 7448, and
-the backend serving HTTPS itself (``HEVBENCH_TLS_CERT``/``HEVBENCH_TLS_KEY``). The site
+(tests/compose/test_compose_starts.py maps mounts and ``python``): zenoh over ``tls/zenoh:7447``
+(mutual TLS + usrpwd) with the certificates the ``credentials`` service makes, the router's
+checked against the name ``zenoh``. On top, what docs/deployment.md says for the console
+facing other machines: the backend serving HTTPS itself (``HEVBENCH_TLS_CERT``/
+``HEVBENCH_TLS_KEY``, its certificate made again for the addresses browsers use). The site
 router is a zenoh session in router mode loading docker/zenoh/router.json5.
 
 The remote viewer host reaches only the backend's HTTPS port; its Chromium logs in with the
 first-login link, starts a run and sees live SOC and torque and the relayed Rerun stream, with
 every request to another origin blocked. A zenoh peer without credentials on the bench LAN
-gets no sample and no reply from the router's tcp and tls ports nor the worker's address.
+gets no sample and no reply from the router's port (over tcp or tls) nor the worker's address.
 Needs root (``ip netns``); skipped otherwise.
 """
 
@@ -45,24 +46,16 @@ pytestmark = [pytest.mark.timeout(600), pytest.mark.browser,
 ROUTER, BENCH_PC, BACKEND, ROGUE = "10.77.1.1", "10.77.1.2", "10.77.1.3", "10.77.1.9"
 BACKEND_OFFICE, VIEWER = "10.77.2.3", "10.77.2.4"
 NAMES = {"zenoh": ROUTER, "backend": BACKEND}
-TLS_PORT = 7448
-ROUTER_SCRIPT = f"""
-import json, sys, time, zenoh
-cfg = zenoh.Config.from_json5(open(sys.argv[1]).read())
-cfg.insert_json5("listen/endpoints", json.dumps(
-    json.loads(cfg.get_json("listen/endpoints")) + ["tls/{ROUTER}:{TLS_PORT}"]))
-d = sys.argv[2]
-cfg.insert_json5("transport/link/tls", json.dumps({{
-    "root_ca_certificate": d + "/ca.pem", "enable_mtls": True,
-    "listen_certificate": d + "/cert.pem", "listen_private_key": d + "/key.pem"}}))
-s = zenoh.open(cfg)
+ROUTER_SCRIPT = """
+import sys, time, zenoh
+s = zenoh.open(zenoh.Config.from_json5(open(sys.argv[1]).read()))
 print("READY", flush=True)
 time.sleep(600)
 """
 ROGUE_SCRIPT = f"""
 import json, os, time, zenoh
 got, replies, alive = [], 0, 0
-for ep in ["tcp/{ROUTER}:7447", "tls/{ROUTER}:{TLS_PORT}", "tcp/{BENCH_PC}:7448"]:
+for ep in ["tcp/{ROUTER}:7447", "tls/{ROUTER}:7447", "tcp/{BENCH_PC}:7448"]:
     cfg = zenoh.Config()
     for k, v in {{"mode": "peer", "scouting/multicast/enabled": False,
                   "listen/endpoints": [], "connect/endpoints": [ep],
@@ -78,13 +71,12 @@ os._exit(0)  # the refused connects are still being retried: do not wait for the
 """
 
 
-def _to_tls(site: Site) -> None:
-    """docs/deployment.md for links off the machine: zenoh over tls/ (the identity folders
-    hold the certificates), the backend on HTTPS with its identity's certificate."""
+def _to_https(site: Site) -> None:
+    """docs/deployment.md for the console off the machine: the backend on HTTPS with its
+    identity's certificate (the healthchecks then ask over https)."""
     svc = site.spec["services"]
     for name in ("backend", "worker-virtual"):
-        svc[name] = json.loads(json.dumps(svc[name]).replace(
-            "tcp/zenoh:7447", f"tls/zenoh:{TLS_PORT}").replace("http://", "https://"))
+        svc[name] = json.loads(json.dumps(svc[name]).replace("http://", "https://"))
     svc["backend"]["environment"].update(HEVBENCH_TLS_CERT="/app/zenoh/cert.pem",
                                          HEVBENCH_TLS_KEY="/app/zenoh/key.pem")
 
@@ -117,7 +109,8 @@ def _reachable(net: Network, host: str, ip: str, port: int) -> bool:
 
 def test_compose_site_in_namespaces_over_tls(tmp_path: Path) -> None:
     site = Site(tmp_path, loopback=False)
-    _to_tls(site)
+    assert "tls/zenoh:7447" in json.dumps(site.spec["services"]["worker-virtual"])  # as shipped
+    _to_https(site)
     creds = tmp_path / "volumes" / "zenoh-credentials"
     logs: dict[str, Path] = {}
     t0 = time.monotonic()
@@ -143,21 +136,19 @@ def test_compose_site_in_namespaces_over_tls(tmp_path: Path) -> None:
             for p, host in zip(procs, logs, strict=False):
                 assert p.poll() is None, f"{host}: {logs[host].read_text()[-3000:]}"
 
-        # credentials (the compose one-shot), then certificates for the addresses in use
+        # credentials and certificates (the compose one-shot), then the backend's again for
+        # the addresses browsers use (HTTPS; `credentials certs`)
         r = net.run("backend", site.command("credentials"), env=site.env("credentials"),
                     cwd=REPO)
         assert r.returncode == 0, r.stderr
         phase("credentials")
-        for name, hosts in (("router", ["zenoh", ROUTER]),  # what `credentials certs` does
-                            ("backend", ["backend", BACKEND, BACKEND_OFFICE, "127.0.0.1"]),
-                            ("worker-virtual", [BENCH_PC])):
-            zenoh_auth.make_certificates(creds, name, hosts)
+        zenoh_auth.make_certificates(creds, "backend",
+                                     ["backend", BACKEND, BACKEND_OFFICE, "127.0.0.1"])
         phase("certificates")
 
         config = tmp_path / "router.json5"
         config.write_text(site.subst("zenoh", ROUTER_CONFIG.read_text()))
-        router = start("router", "zenoh", [sys.executable, "-c", ROUTER_SCRIPT, str(config),
-                                           str(creds / "router")])
+        router = start("router", "zenoh", [sys.executable, "-c", ROUTER_SCRIPT, str(config)])
         wait_for(lambda: "READY" in logs["router"].read_text() or router.poll() is not None,
                  30.0, "router")
         alive(router)
