@@ -49,6 +49,9 @@ limits:
   - {channel: soc, shutdown_low: 0.10, warn_low: 0.15, warn_high: 0.90, shutdown_high: 0.95, deadband: 0.01}
   - {channel: speed_error_mps, shutdown_low: -5.0, warn_low: -0.556, warn_high: 0.556, shutdown_high: 5.0, deadband: 0.1, debounce_s: 2.0}
 
+# tcp/ is for loopback only; a bench PC that is a client of a site router connects over
+# mutual TLS: {mode: client, connect: [tls/router.site:7447], identity: /etc/hevbench/zenoh}
+# (docs/deployment.md).
 zenoh:
   connect: [tcp/127.0.0.1:7447]
   listen: [tcp/127.0.0.1:7448]
