@@ -13,9 +13,10 @@ RUN pip wheel --no-cache-dir --no-deps --wheel-dir /wheels .
 
 FROM python:3.11-slim-bookworm
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
-# can-utils: candump/cansend for checking a SocketCAN bench from inside the container.
+# can-utils: candump/cansend for checking a SocketCAN bench from inside the container;
+# openssl: `credentials certs` (the compose `credentials` service makes the TLS certificates).
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends can-utils \
+    && apt-get install -y --no-install-recommends can-utils openssl \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
 RUN --mount=type=bind,from=build,source=/wheels,target=/wheels pip install /wheels/*.whl
