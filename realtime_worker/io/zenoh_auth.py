@@ -16,6 +16,7 @@ per identity so each process (or container) is given only its own::
     DIR/<identity>/usrpwd      "user:password" of the identity (0600)
     DIR/<identity>/dictionary  "user:password" lines of who may connect to it when it listens
     DIR/<identity>/ca.pem, cert.pem, key.pem   (``credentials certs``) for tls/ endpoints
+    DIR/ca/ca.key, ca.pem                       the CA that signs them (its key stays here)
 
 A backend's dictionary lists the workers and the other backends, a worker's the backends, a
 router's every identity. Zenoh's usrpwd dictionary holds plain passwords: a host that runs a
