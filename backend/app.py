@@ -2,8 +2,8 @@
 
 Boundary: wiring only. Nothing happens at import; the lifespan opens the database, creates
 the first user if there is none, starts the zenoh link, the fleet watchdog, the copier of
-finished runs and (if enabled) the Rerun process + bridge, and stops them all in reverse
-order.
+finished runs, the design-study runner and (if enabled) the Rerun process + bridge, and
+stops them all in reverse order.
 """
 
 from __future__ import annotations
@@ -46,12 +46,14 @@ from backend.routers import (
     rerun_proxy,
     runs,
     runspec,
+    studies,
     ui,
     vehicles,
 )
 from backend.run_copies import RunCopies
 from backend.security import FIRST_USER, bootstrap_first_user, first_login_message
 from backend.settings import Settings, check_bind
+from backend.studies import StudyFiles, StudyRunner
 from backend.zenoh_identity import with_default_identity
 from realtime_worker import contract as c
 from realtime_worker.io.zenoh_config import (
@@ -146,7 +148,9 @@ def create_app(settings: Settings, link: BenchLink | None = None,
                        cycles=CycleStore(settings.cycles_dir, settings.uploads_dir),
                        fmus=FmuStore(settings.fmus_dir, settings.fmu_platform),
                        limiter=RateLimiter(settings.command_rate_per_s, settings.command_burst),
-                       bridge=bridge, login=LoginGuard(settings))
+                       bridge=bridge, login=LoginGuard(settings),
+                       study_files=StudyFiles(settings.studies_dir, repo),
+                       studies=StudyRunner(repo, settings))
         svc.first_login_url = bootstrap_first_user(repo, settings)
         if on_first_login is not None:
             if svc.first_login_url:
@@ -159,9 +163,11 @@ def create_app(settings: Settings, link: BenchLink | None = None,
         copies.start()
         fleet.start()
         the_link.start()
+        svc.studies.start()
         try:
             yield
         finally:
+            svc.studies.stop()
             copies.stop()
             the_link.stop()
             fleet.stop()
@@ -198,7 +204,7 @@ def create_app(settings: Settings, link: BenchLink | None = None,
     app.add_middleware(OriginCheck, settings=settings)
     app.add_middleware(SecurityHeaders)
     for module in (health, auth, benches, params, cycles, fmus, vehicles, runs, runspec, live,
-                   ui, rerun_proxy):
+                   studies, ui, rerun_proxy):
         app.include_router(module.router)
     # The operator console (plain static files, no build step) at /, after the API routes.
     if FRONTEND_DIR.is_dir():

@@ -165,6 +165,31 @@ MIGRATIONS: tuple[str, ...] = (
         WHERE json_type(spec_json, '$.fmu_path') IS NOT NULL
            OR json_type(spec_json, '$.fmu_mapping_path') IS NOT NULL;
     """,
+    # 9: design studies the console launches (backend/studies.py): the study files uploaded
+    # (their YAML text) and each launch, its state and its last progress (progress.json)
+    """
+    CREATE TABLE study_files (
+        name TEXT PRIMARY KEY,
+        owner TEXT NOT NULL,
+        yaml TEXT NOT NULL,
+        created_at REAL NOT NULL
+    );
+    CREATE TABLE studies (
+        id TEXT PRIMARY KEY,
+        name TEXT NOT NULL,
+        file TEXT NOT NULL,
+        source TEXT NOT NULL,
+        state TEXT NOT NULL,
+        reason TEXT,
+        pid INTEGER,
+        started_by TEXT NOT NULL,
+        created_at REAL NOT NULL,
+        started_at REAL,
+        ended_at REAL,
+        progress_json TEXT
+    );
+    CREATE INDEX studies_created ON studies(created_at);
+    """,
 )
 
 

@@ -24,6 +24,7 @@ from backend.repos import Repo, Role, User
 from backend.run_copies import RunCopies
 from backend.security import LinkSigner, hash_token
 from backend.settings import Settings
+from backend.studies import StudyFiles, StudyRunner
 from realtime_worker import contract as c
 
 COOKIE = "hevbench_session"
@@ -64,6 +65,8 @@ class Services:
     limiter: RateLimiter
     bridge: Any  # backend.rerun_bridge.RerunBridge | None (import kept lazy: rerun is heavy)
     login: LoginGuard
+    study_files: StudyFiles
+    studies: StudyRunner
     first_login_url: str | None = None
     # Signs the links the Rerun viewer opens without the session (replay files).
     links: LinkSigner = field(default_factory=LinkSigner)

@@ -1,5 +1,5 @@
 """Repository layer: the SQL for users, sessions, runs, events, alarms, audit, uploads,
-bench locks.
+bench locks, study files and studies.
 
 Boundary: takes a `Database`, returns frozen dataclasses or plain dicts. No HTTP here.
 """
@@ -446,6 +446,60 @@ class Repo:
     def delete_fmu(self, sha256: str) -> None:
         self.db.connect().execute("DELETE FROM fmus WHERE sha256 = ?", (sha256,))
 
+    # design studies (backend/studies.py) -------------------------------------------------------
+    def add_study_file(self, name: str, owner: str, yaml_text: str) -> None:
+        self.db.connect().execute(
+            "INSERT INTO study_files (name, owner, yaml, created_at) VALUES (?,?,?,?)",
+            (name, owner, yaml_text, time.time()))
+
+    def study_files(self) -> list[dict[str, Any]]:
+        rows = self.db.connect().execute("SELECT * FROM study_files ORDER BY name").fetchall()
+        return [dict(r) for r in rows]
+
+    def study_file(self, name: str) -> dict[str, Any] | None:
+        row = self.db.connect().execute("SELECT * FROM study_files WHERE name = ?",
+                                        (name,)).fetchone()
+        return None if row is None else dict(row)
+
+    def delete_study_file(self, name: str) -> None:
+        self.db.connect().execute("DELETE FROM study_files WHERE name = ?", (name,))
+
+    def add_study(self, study_id: str, name: str, file: str, source: str,
+                  started_by: str) -> None:
+        self.db.connect().execute(
+            "INSERT INTO studies (id, name, file, source, state, started_by, created_at) "
+            "VALUES (?,?,?,?,'queued',?,?)", (study_id, name, file, source, started_by,
+                                              time.time()))
+
+    def studies(self, states: tuple[str, ...] | None = None) -> list[dict[str, Any]]:
+        sql = "SELECT * FROM studies"
+        args: tuple[str, ...] = ()
+        if states is not None:
+            sql += f" WHERE state IN ({','.join('?' * len(states))})"
+            args = states
+        rows = self.db.connect().execute(sql + " ORDER BY created_at DESC, id",
+                                         args).fetchall()
+        return [_study(r) for r in rows]
+
+    def study(self, study_id: str) -> dict[str, Any] | None:
+        row = self.db.connect().execute("SELECT * FROM studies WHERE id = ?",
+                                        (study_id,)).fetchone()
+        return None if row is None else _study(row)
+
+    def delete_study(self, study_id: str) -> None:
+        self.db.connect().execute("DELETE FROM studies WHERE id = ?", (study_id,))
+
+    def update_study(self, study_id: str, **fields: Any) -> None:
+        """Set ``state``, ``reason``, ``pid``, ``started_at``, ``ended_at`` or ``progress``."""
+        allowed = {"state", "reason", "pid", "started_at", "ended_at", "progress"}
+        assert set(fields) <= allowed, set(fields) - allowed
+        cols = {("progress_json" if k == "progress" else k):
+                (json.dumps(v) if k == "progress" and v is not None else v)
+                for k, v in fields.items()}
+        self.db.connect().execute(
+            f"UPDATE studies SET {', '.join(f'{k} = ?' for k in cols)} WHERE id = ?",
+            (*cols.values(), study_id))
+
     # bench locks ----------------------------------------------------------------------------
     def locks(self) -> list[dict[str, Any]]:
         rows = self.db.connect().execute(
@@ -465,4 +519,11 @@ class Repo:
 def _fmu(r: Any) -> dict[str, Any]:
     item = dict(r)
     item["platforms"] = json.loads(item.pop("platforms_json"))
+    return item
+
+
+def _study(r: Any) -> dict[str, Any]:
+    item = dict(r)
+    raw = item.pop("progress_json")
+    item["progress"] = json.loads(raw) if raw else None
     return item

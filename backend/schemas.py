@@ -315,3 +315,63 @@ class FmuOut(BaseModel):
     mapping_yaml: str
     uploaded_by: str
     created_at: float  # Unix time
+
+
+class StudyFileOut(BaseModel):
+    """A study file offered (backend/studies.py): what it runs, or ``error`` when it does not
+    validate (then the rest is null)."""
+
+    name: str
+    source: str  # builtin (the studies folder) | uploaded
+    owner: str | None
+    error: str | None
+    study_name: str | None = None
+    description: str | None = None
+    vehicle: str | None = None
+    cycles: list[str] | None = None
+    dt_s: float | None = None
+    design: str | None = None  # full_factorial | latin_hypercube | nsga2
+    points: int | None = None
+    factors: list[str] | None = None
+    objectives: list[str] | None = None
+
+
+class StudyLaunch(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    file: str = Field(min_length=1, max_length=64, description="a study file's name "
+                      "(GET /api/studies/files)")
+
+
+class StudyProgress(BaseModel):
+    total: int | None = None  # points the design runs
+    done: int | None = None  # points finished, failed ones and those from the cache included
+    failed: int | None = None
+    cached: int | None = None
+    updated_at: float | None = None
+
+
+class StudyOut(BaseModel):
+    """A launched study: state queued | running | cancelling | done | failed | cancelled |
+    interrupted; ``reason`` says why it ended so (the process's last lines for failed)."""
+
+    id: str
+    name: str
+    file: str
+    source: str
+    state: str
+    reason: str | None
+    started_by: str
+    created_at: float
+    started_at: float | None
+    ended_at: float | None
+    progress: StudyProgress | None
+    plots: list[str]  # the pictures and page of its folder so far (GET .../files/{name})
+
+
+class StudyResults(BaseModel):
+    columns: list[str]
+    rows: list[dict[str, Any]]
+    total: int  # rows in the table
+    offset: int
+    complete: bool  # the final table (results.parquet); false: the rows so far (results.csv)

@@ -79,6 +79,18 @@ class Settings(BaseSettings):
     # an FMU must hold a binary (fmpy's platform names: linux64, win64, darwin64, ...)
     fmu_max_bytes: int = Field(default=MAX_FMU_BYTES, gt=0, le=MAX_FMU_BYTES)
     fmu_platform: str = Field(default="linux64", pattern=r"^[a-z0-9_-]{1,32}$")
+    # Design studies (backend/studies.py, docs/studies.md): the study files offered besides
+    # uploads, the Dask scheduler they run on (unset: a LocalCluster on 127.0.0.1 of
+    # `study_workers` processes, TLS with a certificate of its own; else tls://host:port with
+    # this client's CA, certificate and key, all three or none: Dask's own configuration),
+    # and how many studies run at once (the others wait, queued).
+    studies_dir: Path = Path("studies")
+    study_scheduler: str | None = Field(default=None, pattern=r"^tls://[^\s]+$")
+    study_tls_ca_file: Path | None = None
+    study_tls_cert: Path | None = None
+    study_tls_key: Path | None = None
+    study_workers: int = Field(default=2, ge=1, le=64)
+    study_max_running: int = Field(default=1, ge=1, le=8)
     command_rate_per_s: float = Field(default=5.0, gt=0)
     command_burst: int = Field(default=10, gt=0)
     live_rate_hz: float = Field(default=20.0, gt=0, le=100)
@@ -119,6 +131,17 @@ class Settings(BaseSettings):
                              "(HTTPS) or neither (plain HTTP)")
         return self
 
+    @model_validator(mode="after")
+    def _study_tls(self) -> Settings:
+        files = (self.study_tls_ca_file, self.study_tls_cert, self.study_tls_key)
+        if any(f is not None for f in files) and not all(f is not None for f in files):
+            raise ValueError("HEVBENCH_STUDY_TLS_CA_FILE, HEVBENCH_STUDY_TLS_CERT and "
+                             "HEVBENCH_STUDY_TLS_KEY go together: set all three or none")
+        if self.study_scheduler is None and any(f is not None for f in files):
+            raise ValueError("HEVBENCH_STUDY_TLS_* are the certificate files of "
+                             "HEVBENCH_STUDY_SCHEDULER (tls://host:port): set it too")
+        return self
+
     @property
     def tls(self) -> bool:
         return self.tls_cert is not None
@@ -138,6 +161,11 @@ class Settings(BaseSettings):
     @property
     def uploads_dir(self) -> Path:
         return self.data_dir / "cycles"
+
+    @property
+    def studies_out_dir(self) -> Path:
+        """Each launched study's output folder: ``<data_dir>/studies/<id>/``."""
+        return self.data_dir / "studies"
 
     @property
     def fmus_dir(self) -> Path:

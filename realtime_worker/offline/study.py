@@ -1,7 +1,8 @@
 """Design studies: many offline runs of one study file, on Dask distributed.
 
-A study file (YAML, validated: unknown keys and bad values are refused with their place)
-names a base vehicle, the cycles every point drives, the factors and the design:
+A study file (YAML, validated by realtime_worker/io/study_files.py: unknown keys and bad
+values are refused with their place) names a base vehicle, the cycles every point drives,
+the factors and the design:
 
 ```yaml
 name: p2_doh
@@ -24,9 +25,10 @@ cycle (``run_point``, a plain function of plain data: it runs in any Dask worker
 A point that fails (a value its vehicle refuses) becomes a row with its error; the others
 run on. Rows are appended to ``results.csv`` as they arrive and each finished point is kept
 under ``points/<key>.json``, the key a hash of what its rows depend on (``point_key``): the
-same study run again resumes, running only the points it lacks (and those that failed). At
-the end ``results.parquet`` / ``results.json`` (factors, KPIs, wall time) and the pictures
-of offline/study_plots.py (factor effects, Pareto front, ``index.html``).
+same study run again resumes, running only the points it lacks (and those that failed).
+``progress.json`` says how far it is after every point (``Progress``). At the end
+``results.parquet`` / ``results.json`` (factors, KPIs, wall time) and the pictures of
+offline/study_plots.py (factor effects, Pareto front, ``index.html``).
 
 Dask: a LocalCluster on 127.0.0.1 (``workers`` processes, one thread each, no dashboard,
 TLS links with a certificate made for it alone) by default; ``--scheduler tls://host:8786``
@@ -43,122 +45,31 @@ import hashlib
 import itertools
 import json
 import math
+import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
-
-from realtime_worker.contract.runspec import parse_spec
 from realtime_worker.io import yaml_unique
-from realtime_worker.io.cycle_files import resolve_cycle
+from realtime_worker.io.study_files import (
+    PROGRESS_FILE,
+    Study,
+    StudyError,
+    load_study,
+    planned_points,
+)
+from realtime_worker.io.study_files import study_cycle as _cycle
 from realtime_worker.io.vehicle_files import parse_vehicle, to_params, vehicle_path
-from realtime_worker.model.cycles import Cycle
+
+__all__ = ["Study", "StudyError", "load_study", "points", "run_study", "run_point",
+           "point_key", "local_cluster", "scheduler_security", "iter_errors", "Optimiser"]
 
 # the summary figures every row carries (besides the study's own objectives)
 ROW_KPIS = ("fuel_l_per_100km", "fuel_l_per_100km_soc_corrected", "co2_g_per_km", "soc_start",
             "soc_end", "electric_energy_kwh", "ice_starts", "trace_violation_share",
             "energy_balance_residual_share", "degree_of_hybridisation",
             "ice_bsfc_time_mean_g_kwh", "wall_time_s", "realtime_factor", "model_build")
-
-
-class StudyError(ValueError):
-    """A study file that cannot run: names the file and the problem."""
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class Factor(_Strict):
-    path: Annotated[str, Field(pattern=r"^(vehicle|params\.[a-z0-9_]+|[a-z0-9_]+(\.[a-z0-9_]+)*)$")]
-    values: list[float | str] | None = None  # levels (full factorial; sampled by LHS)
-    range: tuple[float, float] | None = None  # latin hypercube: continuous [low, high]
-
-    @model_validator(mode="after")
-    def _one_of(self) -> Factor:
-        if (self.values is None) == (self.range is None):
-            raise ValueError(f"factor {self.path}: give values or range, one of them")
-        if self.values is not None and not self.values:
-            raise ValueError(f"factor {self.path}: values is empty")
-        if self.range is not None and not self.range[0] < self.range[1]:
-            raise ValueError(f"factor {self.path}: range low must be below high")
-        return self
-
-
-class Design(_Strict):
-    kind: Literal["full_factorial", "latin_hypercube", "nsga2"] = "full_factorial"
-    samples: Annotated[int, Field(ge=1, le=100_000)] | None = None  # latin hypercube
-    trials: Annotated[int, Field(ge=2, le=100_000)] | None = None  # nsga2: points in all
-    population: Annotated[int, Field(ge=2, le=10_000)] = 10  # nsga2: points per generation
-    seed: int = 0
-
-    @model_validator(mode="after")
-    def _samples(self) -> Design:
-        if self.kind == "latin_hypercube" and self.samples is None:
-            raise ValueError("design latin_hypercube needs samples")
-        if self.kind == "nsga2" and self.trials is None:
-            raise ValueError("design nsga2 needs trials")
-        return self
-
-
-class Study(_Strict):
-    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
-    description: str = ""
-    vehicle: str = "golf_gte_p2"
-    cycles: Annotated[list[str], Field(min_length=1)]
-    dt_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.001
-    design: Design = Design()
-    factors: Annotated[list[Factor], Field(min_length=1)]
-    objectives: list[str] = ["fuel_l_per_100km_soc_corrected"]
-
-    @model_validator(mode="after")
-    def _design_fits(self) -> Study:
-        if self.design.kind == "full_factorial":
-            ranged = [f.path for f in self.factors if f.values is None]
-            if ranged:
-                raise ValueError(f"full_factorial needs levels (values) for: {', '.join(ranged)}")
-        names = [f.path for f in self.factors]
-        if len(set(names)) != len(names):
-            raise ValueError("a factor path appears twice")
-        return self
-
-
-def load_study(path: Path) -> Study:
-    try:
-        data = yaml_unique.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise StudyError(f"{path}: cannot read the study file: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise StudyError(f"{path}: not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise StudyError(f"{path}: expected a mapping at the top level")
-    try:
-        study = Study.model_validate(data)
-    except ValidationError as exc:
-        lines = [f"  {'.'.join(str(x) for x in e['loc']) or '(top level)'}: {e['msg']}"
-                 for e in exc.errors()]
-        raise StudyError(f"{path}: invalid study file:\n" + "\n".join(lines)) from None
-    for name in {study.vehicle} | {str(v) for f in study.factors if f.path == "vehicle"
-                                   for v in (f.values or [])}:
-        try:
-            vehicle_path(name)
-        except ValueError as exc:
-            raise StudyError(f"{path}: {exc}") from None
-    for c in study.cycles:
-        try:
-            _cycle(c)
-        except ValueError as exc:
-            raise StudyError(f"{path}: cycle {c!r}: {exc}") from None
-    return study
-
-
-def _cycle(text: str) -> Cycle:
-    """A library cycle by name, ``name@start:end`` a slice of it (as a RunSpec's cycle)."""
-    spec = parse_spec({"cycle": text}, "study cycle")
-    return resolve_cycle(spec.cycle_name, spec.cycle_slice, None)
 
 
 def points(study: Study) -> list[dict[str, Any]]:
@@ -363,7 +274,7 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
     spec = study.model_dump_json()
     optimiser = Optimiser(study) if study.design.kind == "nsga2" else None
     first = points(study) if optimiser is None else optimiser.ask()
-    total = len(first) if optimiser is None else (study.design.trials or 0)
+    total = planned_points(study)
     (out_dir / "study.json").write_text(json.dumps({"study": study.model_dump(),
                                                     "points": first}, indent=2) + "\n")
     cluster = None
@@ -375,13 +286,7 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
     rows: list[dict[str, Any]] = []
     all_points: list[dict[str, Any]] = []
     resumed = 0
-    bar = None
-    if progress:
-        import sys
-
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, unit="point", desc=study.name, file=sys.stderr)
+    bar = Progress(out_dir, total, study.name if progress else None)
     t0 = time.perf_counter()
     try:
         with (out_dir / "results.csv").open("w", newline="") as fh:
@@ -399,9 +304,10 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
                     break
                 optimiser.tell(got)
                 batch = optimiser.ask()
+    except BaseException:
+        bar.close("failed")
+        raise
     finally:
-        if bar is not None:
-            bar.close()
         client.close()
         if cluster is not None:
             cluster.close()
@@ -422,11 +328,12 @@ def run_study(study: Study, out_dir: Path, scheduler: str | None = None, workers
     from realtime_worker.offline import study_plots
 
     study_plots.write_all(study, rows, _columns(study), out_dir)
+    bar.close("done")
     return rows
 
 
 def _run_batch(client: Any, spec: str, study: Study, batch: list[dict[str, Any]], start: int,
-               cache: Path, writer: Any, fh: Any, bar: Any
+               cache: Path, writer: Any, fh: Any, bar: Progress
                ) -> tuple[list[list[dict[str, Any]]], int]:
     """Run ``batch`` (points numbered from ``start``) on the cluster, the cached ones from
     ``cache``; every point's rows written as they come; returns them in the batch's order and
@@ -445,8 +352,7 @@ def _run_batch(client: Any, spec: str, study: Study, batch: list[dict[str, Any]]
     for o in out:
         if o is not None:
             writer.writerows(o)
-    if bar is not None:
-        bar.update(n_cached)
+    bar.update([o for o in out if o is not None], cached=True)
     futures = {client.submit(run_point, spec, start + j, p, pure=False): j
                for j, p in enumerate(batch) if out[j] is None}
     for fut in as_completed(list(futures)):
@@ -456,9 +362,50 @@ def _run_batch(client: Any, spec: str, study: Study, batch: list[dict[str, Any]]
         writer.writerows(new)
         fh.flush()
         (cache / f"{keys[j]}.json").write_text(json.dumps(new, default=_num))
-        if bar is not None:
-            bar.update(1)
+        bar.update([new])
     return [o if o is not None else [] for o in out], n_cached
+
+
+class Progress:
+    """How far the study is, for the people watching: a tqdm bar on stderr (``name`` given)
+    and ``progress.json`` in the output folder, rewritten atomically (a reader never sees half
+    a file) after every point: ``{"state": "running" | "done" | "failed", "total", "done",
+    "failed", "cached", "updated_at"}``. ``done`` counts the finished points, those that
+    failed (a row with an error) and those read from the cache among them."""
+
+    def __init__(self, out_dir: Path, total: int, name: str | None) -> None:
+        self.path = out_dir / PROGRESS_FILE
+        self.counts = {"total": total, "done": 0, "failed": 0, "cached": 0}
+        self.bar = None
+        if name is not None:
+            import sys
+
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="point", desc=name, file=sys.stderr)
+        self._write("running")
+
+    def update(self, finished: list[list[dict[str, Any]]], cached: bool = False) -> None:
+        if not finished:
+            return
+        self.counts["done"] += len(finished)
+        self.counts["failed"] += sum(any(r.get("error") for r in rows) for rows in finished)
+        if cached:
+            self.counts["cached"] += len(finished)
+        if self.bar is not None:
+            self.bar.update(len(finished))
+        self._write("running")
+
+    def close(self, state: str) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+        self._write(state)
+
+    def _write(self, state: str) -> None:
+        tmp = self.path.with_suffix(".json.part")
+        tmp.write_text(json.dumps({"state": state, **self.counts, "updated_at": time.time()}))
+        os.replace(tmp, self.path)
 
 
 def _columns(study: Study) -> list[str]:

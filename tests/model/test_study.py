@@ -60,6 +60,9 @@ objectives: [fuel_l_per_100km_soc_corrected, electric_energy_kwh]
     with (out / "results.csv").open() as fh:
         assert len(list(csv.DictReader(fh))) == 6
     assert json.loads((out / "results.json").read_text())["points"] == 3
+    progress = json.loads((out / "progress.json").read_text())
+    assert {k: progress[k] for k in ("state", "total", "done", "failed", "cached")} == {
+        "state": "done", "total": 3, "done": 3, "failed": 1, "cached": 0}
     assert (out / "study.png").stat().st_size > 5000
     assert (out / "pareto.png").stat().st_size > 5000  # two objectives
     page = (out / "index.html").read_text()
@@ -72,6 +75,8 @@ objectives: [fuel_l_per_100km_soc_corrected, electric_energy_kwh]
     # runs again (and is refused again)
     again = run_study(study, out, workers=1, progress=False)
     assert json.loads((out / "results.json").read_text())["resumed"] == 2
+    progress = json.loads((out / "progress.json").read_text())
+    assert (progress["done"], progress["failed"], progress["cached"]) == (3, 1, 2)
     def key(r: dict[str, object]) -> tuple[object, ...]:
         return (r["point"], r["cycle"], r.get("fuel_l_per_100km"), r["error"] is None)
 

@@ -1,0 +1,227 @@
+"""/api/studies against a real backend (TestClient, SQLite): study files uploaded and
+checked, a tiny study launched as a real ``python -m realtime_worker study`` child on a real
+Dask LocalCluster (TLS), its progress, results table and plots read by a viewer; role checks,
+bad study files and payloads refused naming the problem, cancel, and a study the backend
+was running when it stopped shown as interrupted after the restart and resumed to the end
+(its finished points from the cache)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from backend.app import create_app
+from tests.backend.conftest import Backend, make_settings
+from tests.helpers import free_port, wait_for
+
+# 2 points x a 20 s slice at 10 ms: seconds of work; two objectives: a Pareto plot too
+TINY = """
+name: tiny
+description: two DoH levels on the first 20 s of the NEDC
+vehicle: golf_gte_p2
+cycles: [nedc@0:20]
+dt_s: 0.01
+factors:
+  - {path: hybridisation.doh, values: [0.2, 0.4]}
+objectives: [fuel_l_per_100km_soc_corrected, electric_energy_kwh]
+"""
+# more points of a longer slice, run one at a time: stopped after its first point
+LONGER = """
+name: longer
+cycles: [nedc@0:60]
+dt_s: 0.01
+factors:
+  - {path: hybridisation.doh, values: [0.15, 0.2, 0.25, 0.3, 0.35, 0.4]}
+"""
+STUDY_S = 300.0  # a bound for a study to end on the shared 2-core machine, not a speed check
+
+
+def _settings(tmp: Path, port: int) -> Any:
+    folder = tmp / "studies"  # the studies folder offered: empty (uploads only)
+    folder.mkdir(exist_ok=True)
+    return make_settings(tmp, port, studies_dir=folder, study_workers=1)
+
+
+@pytest.fixture
+def be(tmp_path: Path) -> Iterator[Backend]:
+    port = free_port()
+    settings = _settings(tmp_path, port)
+    with TestClient(create_app(settings)) as client:
+        yield Backend(client, settings, port)
+
+
+def _upload(b: Backend, text: str, who: dict[str, str], name: str = "s.yaml") -> Any:
+    return b.client.post("/api/studies/files", headers=who,
+                         files={"file": (name, text.encode(), "application/yaml")})
+
+
+def _study(b: Backend, study_id: str) -> dict[str, Any]:
+    r = b.client.get(f"/api/studies/{study_id}", headers=b.viewer)
+    assert r.status_code == 200, r.text
+    got: dict[str, Any] = r.json()
+    return got
+
+
+def _wait_state(b: Backend, study_id: str, states: tuple[str, ...]) -> dict[str, Any]:
+    seen: dict[str, Any] = {}
+
+    def reached() -> bool:
+        seen.update(_study(b, study_id))
+        return seen["state"] in states
+
+    wait_for(reached, STUDY_S, f"study {study_id} {' or '.join(states)}", poll_s=0.1)
+    return seen
+
+
+def _log(b: Backend, study_id: str) -> str:
+    r = b.client.get(f"/api/studies/{study_id}/files/study.log", headers=b.viewer)
+    return r.text if r.status_code == 200 else "(no log)"
+
+
+def test_operator_launches_a_tiny_study_and_a_viewer_sees_it(be: Backend) -> None:
+    r = _upload(be, TINY, be.viewer)
+    assert r.status_code == 403, r.text
+    r = _upload(be, TINY, be.operator, "tiny.yaml")
+    assert r.status_code == 201, r.text
+    f = r.json()
+    assert (f["name"], f["source"], f["owner"], f["points"], f["design"]) == (
+        "tiny", "uploaded", "otto", 2, "full_factorial")
+    assert _upload(be, TINY, be.operator).status_code == 409  # the name is taken
+    files = be.client.get("/api/studies/files", headers=be.viewer).json()
+    assert [x["name"] for x in files] == ["tiny"]
+
+    r = be.client.post("/api/studies", headers=be.viewer, json={"file": "tiny"})
+    assert r.status_code == 403 and "needs operator" in r.json()["detail"]
+    r = be.client.post("/api/studies", headers=be.operator, json={"file": "tiny"})
+    assert r.status_code == 202, r.text
+    study_id = r.json()["id"]
+    assert r.json()["state"] in ("queued", "running")
+    assert r.json()["progress"]["total"] == 2
+
+    end = _wait_state(be, study_id, ("done", "failed", "cancelled", "interrupted"))
+    assert end["state"] == "done", _log(be, study_id)
+    assert end["progress"]["total"] == 2 and end["progress"]["done"] == 2
+    assert end["progress"]["failed"] == 0
+    assert end["plots"] == ["study.png", "pareto.png", "index.html"]
+
+    res = be.client.get(f"/api/studies/{study_id}/results", headers=be.viewer).json()
+    assert res["complete"] and res["total"] == 2 and len(res["rows"]) == 2
+    assert "factor.hybridisation.doh" in res["columns"]
+    assert sorted(row["factor.hybridisation.doh"] for row in res["rows"]) == [0.2, 0.4]
+    assert all(row["error"] is None and row["trace_violation_share"] == 0.0
+               for row in res["rows"])
+    page = be.client.get(f"/api/studies/{study_id}/results?offset=1&limit=1",
+                         headers=be.viewer).json()
+    assert page["total"] == 2 and page["rows"] == res["rows"][1:]
+
+    png = be.client.get(f"/api/studies/{study_id}/files/study.png", headers=be.viewer)
+    assert png.status_code == 200 and png.headers["content-type"] == "image/png"
+    assert png.content.startswith(b"\x89PNG")
+    html = be.client.get(f"/api/studies/{study_id}/files/index.html", headers=be.viewer)
+    assert html.status_code == 200 and "pareto.png" in html.text
+    assert "script-src" not in html.headers["content-security-policy"]
+    assert be.client.get(f"/api/studies/{study_id}/files/study.yaml",
+                         headers=be.viewer).status_code == 404
+    assert be.client.get(f"/api/studies/{study_id}/results").status_code == 401
+
+    trail = be.client.get("/api/studies/audit", headers=be.viewer).json()
+    assert [(a["name"], a["username"], a["run_id"], a["accepted"]) for a in trail] == [
+        ("study.launch", "otto", study_id, True)]
+    listed = be.client.get("/api/studies", headers=be.viewer).json()
+    assert [s["id"] for s in listed] == [study_id]
+
+
+@pytest.mark.parametrize(("text", "status", "message"), [
+    ("name: x\ncycles: [nedc]\nfactors:\n  - {path: body.mass_kg, range: [1500, 1400]}\n"
+     "design: {kind: latin_hypercube, samples: 4}\n", 422, "range low must be below high"),
+    ("name: x\nvehicle: batmobile\ncycles: [nedc]\nfactors:\n  - {path: body.mass_kg, "
+     "values: [1400]}\n", 422, "unknown vehicle 'batmobile'"),
+    ("name: x\ncycles: [atlantis]\nfactors:\n  - {path: body.mass_kg, values: [1400]}\n",
+     422, "atlantis"),
+    ("name: x\ncycles: [nedc]\nfactorz: 1\n", 422, "factorz"),
+    ("name: x\ncycles: [nedc\n", 422, "not valid YAML"),
+    ("name: x\ncycles: [nedc]\nfactors: 3\n", 422, "factors"),
+])
+def test_bad_study_files_are_refused_naming_the_problem(be: Backend, text: str, status: int,
+                                                        message: str) -> None:
+    r = _upload(be, text, be.operator, "bad.yaml")
+    assert r.status_code == status, r.text
+    assert message in r.json()["detail"] and "bad.yaml" in r.json()["detail"]
+    assert be.client.get("/api/studies/files", headers=be.viewer).json() == []
+
+
+def test_bad_launch_payloads(be: Backend) -> None:
+    r = be.client.post("/api/studies/files", headers=be.operator,
+                       files={"file": ("x.yaml", b"\xff\xfe name", "application/yaml")})
+    assert r.status_code == 422 and "not UTF-8" in r.json()["detail"]
+    r = be.client.post("/api/studies", headers=be.operator, json={"file": "nosuch"})
+    assert r.status_code == 422 and "no study file 'nosuch'" in r.json()["detail"]
+    r = be.client.post("/api/studies", headers=be.operator, json={"file": "x", "extra": 1})
+    assert r.status_code == 422 and "extra" in r.text
+    r = be.client.post("/api/studies", headers=be.operator, json={})
+    assert r.status_code == 422 and "file" in r.text
+    assert be.client.get("/api/studies/nosuch", headers=be.viewer).status_code == 404
+    assert be.client.post("/api/studies/../x/cancel", headers=be.operator).status_code == 404
+    assert be.client.get("/api/studies", headers=be.viewer).json() == []
+
+
+def test_cancel_interrupt_by_a_restart_and_resume(tmp_path: Path) -> None:
+    port = free_port()
+    settings = _settings(tmp_path, port)
+    with TestClient(create_app(settings)) as client:
+        be = Backend(client, settings, port)
+        assert _upload(be, LONGER, be.operator).status_code == 201
+        # cancel: a running study; the viewer may not, a second cancel is refused
+        first = be.client.post("/api/studies", headers=be.operator,
+                               json={"file": "longer"}).json()["id"]
+        _wait_state(be, first, ("running",))
+        r = be.client.post(f"/api/studies/{first}/cancel", headers=be.viewer)
+        assert r.status_code == 403
+        r = be.client.post(f"/api/studies/{first}/cancel", headers=be.operator)
+        assert r.status_code == 200 and r.json()["state"] in ("cancelling", "cancelled")
+        end = _wait_state(be, first, ("cancelled", "done", "failed"))
+        assert end["state"] == "cancelled" and end["reason"] == "cancelled by otto"
+        r = be.client.post(f"/api/studies/{first}/cancel", headers=be.operator)
+        assert r.status_code == 409 and "cancelled" in r.json()["detail"]
+        # a second one runs its first point, then the backend stops
+        second = be.client.post("/api/studies", headers=be.admin,
+                                json={"file": "longer"}).json()["id"]
+        wait_for(lambda: (_study(be, second)["progress"] or {}).get("done", 0) >= 1, STUDY_S,
+                 "the second study's first point", poll_s=0.05)
+    with TestClient(create_app(settings)) as client:
+        be = Backend.__new__(Backend)  # the same users: log in again
+        be.client = client
+        be.operator = _login(client, "otto")
+        be.viewer = _login(client, "vera")
+        got = _study(be, second)
+        assert got["state"] == "interrupted" and "resume" in got["reason"]
+        assert got["progress"]["done"] >= 1
+        r = be.client.post(f"/api/studies/{second}/resume", headers=be.viewer)
+        assert r.status_code == 403
+        r = be.client.post(f"/api/studies/{second}/resume", headers=be.operator)
+        assert r.status_code == 200, r.text
+        end = _wait_state(be, second, ("done", "failed", "cancelled", "interrupted"))
+        assert end["state"] == "done", _log(be, second)
+        assert end["progress"]["done"] == 6 and end["progress"]["cached"] >= 1
+        res = be.client.get(f"/api/studies/{second}/results", headers=be.viewer).json()
+        assert res["total"] == 6 and res["complete"]
+        trail = be.client.get("/api/studies/audit", headers=be.viewer).json()
+        assert [(a["name"], a["username"]) for a in reversed(trail)] == [
+            ("study.launch", "otto"), ("study.cancel", "otto"), ("study.cancel", "otto"),
+            ("study.launch", "admin"), ("study.resume", "otto")]
+        assert [a["accepted"] for a in reversed(trail)] == [True, True, False, True, True]
+        r = be.client.delete(f"/api/studies/{second}", headers=be.viewer)
+        assert r.status_code == 403
+        r = be.client.delete(f"/api/studies/{second}", headers=be.operator)
+        assert r.status_code == 403 and "launched by admin" in r.json()["detail"]
+
+
+def _login(client: Any, user: str) -> dict[str, str]:
+    r = client.post("/api/auth/login", json={"username": user, "password": "secret-pass"})
+    assert r.status_code == 200, r.text
+    client.cookies.clear()
+    return {"Authorization": f"Bearer {r.json()['token']}"}
