@@ -11,6 +11,7 @@ const PAGES = {
   params: () => import("./pages/params.js"),
   cycles: () => import("./pages/cycles.js"),
   history: () => import("./pages/history.js"),
+  studies: () => import("./pages/studies.js"),
   users: () => import("./pages/users.js"),
   runs: () => import("./pages/run.js"),
   compare: () => import("./pages/compare.js"),
