@@ -231,7 +231,8 @@ def results(study_id: str, _: Viewer, svc: ServicesDep,
 
 
 @router.get("/{study_id}/files/{name}", response_class=FileResponse,
-            responses={404: {"description": "not (yet) in the study's folder"}})
+            responses={200: {"content": {t.split(";")[0]: {} for t in SERVED_FILES.values()}},
+                       404: {"description": "not (yet) in the study's folder"}})
 def study_file(study_id: str, name: str, _: Viewer, svc: ServicesDep) -> FileResponse:
     """A file of the study's folder: ``study.png``, ``pareto.png``, ``index.html``,
     ``results.csv``, ``results.parquet``, ``study.log``."""

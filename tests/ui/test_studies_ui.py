@@ -22,7 +22,7 @@ cycles: [nedc@0:20]
 dt_s: 0.01
 factors:
   - {path: hybridisation.doh, values: [0.2, 0.4]}
-objectives: [fuel_l_per_100km_soc_corrected, electric_energy_kwh]
+objectives: [fuel_l_per_100km, electric_energy_kwh]
 """
 STUDY_MS = 300_000  # a bound for the study to end on the shared machine, not a speed check
 
@@ -47,7 +47,7 @@ def test_operator_launches_a_study_and_sees_it_done(page: Any, stack: Stack, bro
     page.get_by_label("Study YAML").set_input_files(str(good))
     page.get_by_role("button", name="Upload", exact=True).click()
     expect(page.locator("#study-file option[value=ui_tiny]")).to_have_count(1)
-    page.get_by_label("Study file").select_option("ui_tiny")
+    expect(page.get_by_label("Study file", exact=True)).to_have_value("ui_tiny")  # the upload
     expect(page.locator("#study-file-about")).to_contain_text("nedc@0:20")
     page.get_by_role("button", name="Launch study").click()
     page.wait_for_url("**/#/studies/ui_tiny-*")
@@ -69,6 +69,7 @@ def test_operator_launches_a_study_and_sees_it_done(page: Any, stack: Stack, bro
     row = page.locator("#studies tbody tr").first
     expect(row.locator(".badge")).to_have_text("done")
     expect(row.get_by_role("button", name="Cancel")).to_have_count(0)
+    page.evaluate("window.scrollTo(0, 0)")
     shot(page, "studies-02-done", full_page=True)
 
     # a viewer sees the study, its table and plots; launch, upload and delete are not theirs

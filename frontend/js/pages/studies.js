@@ -10,6 +10,7 @@ const PAGE_ROWS = 50;
 const ACTIVE = ["queued", "running", "cancelling"];
 const RESUMABLE = ["cancelled", "failed", "interrupted"];
 const VIEWER_WHY = "viewer role: read only";
+const PICK_KEY = "hevbench.studyFile";  // the study file last launched (this tab)
 
 const enc = encodeURIComponent;
 
@@ -34,13 +35,14 @@ function cell(v) {
 }
 
 // The launch form: pick a study file, see what it runs, launch it; upload another file.
-function launchCard(ctx, files, onLaunched, reload) {
+function launchCard(ctx, files, pick, onLaunched, reload) {
   const canRun = ctx.me.role !== "viewer";
   const usable = files.filter((f) => !f.error);
   const select = h("select", { id: "study-file", name: "file", disabled: !usable.length },
     files.map((f) => h("option", { value: f.name, disabled: !!f.error },
       f.error ? `${f.name} (does not validate)` : `${f.name} — ${f.design.replace("_", " ")}, ${f.points} points${f.source === "uploaded" ? `, uploaded by ${f.owner}` : ""}`)));
-  const first = usable[0];
+  const wanted = pick || sessionStorage.getItem(PICK_KEY);
+  const first = usable.find((f) => f.name === wanted) || usable[0];
   if (first) select.value = first.name;
   const about = h("dl", { class: "kv compact", id: "study-file-about" });
   const showAbout = () => {
@@ -69,6 +71,7 @@ function launchCard(ctx, files, onLaunched, reload) {
     msg.replaceChildren();
     launch.disabled = true;
     try {
+      sessionStorage.setItem(PICK_KEY, select.value);
       const s = await post("/api/studies", { file: select.value });
       toast(`Study ${s.id} launched`, "ok");
       onLaunched(s.id);
@@ -100,7 +103,7 @@ function uploadCard(ctx, reload) {
     try {
       const f = await post("/api/studies/files", undefined, { form: fd });
       toast(`Study file ${f.name} uploaded`, "ok");
-      await reload();
+      await reload(f.name);
     } catch (e) {
       msg.append(h("pre", { class: "error reason", role: "alert" }, e.message));
     }
@@ -128,7 +131,7 @@ function actions(ctx, s, refresh) {
       if (location.hash.includes(s.id)) location.hash = "#/studies";
     }, "link danger"));
   }
-  return h("div", { class: "row-actions" }, out);
+  return out.length ? h("div", { class: "row-actions" }, out) : null;
 }
 
 function studiesTable(ctx, studies, selected, refresh) {
@@ -199,9 +202,9 @@ export async function render(root, ctx) {
   let shown = "";  // what the detail shows: re-drawn only when the study moved on
   let offset = 0;
 
-  async function loadFiles() {
+  async function loadFiles(pick = null) {
     const files = await get("/api/studies/files");
-    top.replaceChildren(launchCard(ctx, files, (id) => { location.hash = `#/studies/${enc(id)}`; }, loadFiles));
+    top.replaceChildren(launchCard(ctx, files, pick, (id) => { location.hash = `#/studies/${enc(id)}`; }, loadFiles));
   }
 
   async function refresh() {
