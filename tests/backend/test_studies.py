@@ -2,21 +2,31 @@
 checked, a tiny study launched as a real ``python -m realtime_worker study`` child on a real
 Dask LocalCluster (TLS), its progress, results table and plots read by a viewer; role checks,
 bad study files and payloads refused naming the problem, cancel, and a study the backend
-was running when it stopped shown as interrupted after the restart and resumed to the end
-(its finished points from the cache)."""
+was running when it stopped (cleanly, or killed) shown as interrupted after the restart and
+resumed to the end (its finished points from the cache)."""
 
 from __future__ import annotations
 
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import httpx
 import pytest
 from fastapi.testclient import TestClient
 
 from backend.app import create_app
-from tests.backend.conftest import Backend, make_settings
-from tests.helpers import free_port, wait_for
+from backend.db import Database
+from backend.launcher import settings_env
+from backend.repos import Repo, Role
+from backend.security import hash_password
+from tests.backend.conftest import REPO, Backend, make_settings
+from tests.helpers import backend_healthy, free_port, wait_for
 
 # 2 points x a 20 s slice at 10 ms: seconds of work; two objectives: a Pareto plot too
 TINY = """
@@ -225,3 +235,66 @@ def _login(client: Any, user: str) -> dict[str, str]:
     assert r.status_code == 200, r.text
     client.cookies.clear()
     return {"Authorization": f"Bearer {r.json()['token']}"}
+
+
+def _group(pgid: int) -> list[int]:
+    """The processes of process group ``pgid`` (/proc/<pid>/stat's fifth field)."""
+    out = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            stat = (proc / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat.rsplit(")", 1)[1].split()
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            out.append(int(proc.name))
+    return out
+
+
+def test_a_killed_backend_leaves_no_study_behind_and_it_resumes(tmp_path: Path) -> None:
+    """``python -m backend`` killed (SIGKILL) while a study runs: the study's processes (the
+    study and its Dask workers) end with it; the next start shows it interrupted and Resume
+    runs it to the end."""
+    port = free_port()
+    settings = _settings(tmp_path, port).model_copy(update={"port": free_port()})
+    db = Database(settings.database_path)
+    db.migrate()
+    Repo(db).add_user("otto", Role.operator, hash_password("secret-pass"))
+    db.close()
+    env = {**os.environ, **settings_env(settings), "PYTHONPATH": str(REPO)}
+    base = f"http://127.0.0.1:{settings.port}"
+    proc = subprocess.Popen([sys.executable, "-m", "backend"], env=env, cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_for(lambda: backend_healthy(base), 60.0, "backend up")
+        with httpx.Client(base_url=base, timeout=10) as c:
+            r = c.post("/api/auth/login", json={"username": "otto", "password": "secret-pass"})
+            c.headers["Authorization"] = f"Bearer {r.json()['token']}"
+            c.cookies.clear()
+            r = c.post("/api/studies/files",
+                       files={"file": ("s.yaml", LONGER.encode(), "application/yaml")})
+            assert r.status_code == 201, r.text
+            study_id = c.post("/api/studies", json={"file": "longer"}).json()["id"]
+            wait_for(lambda: (c.get(f"/api/studies/{study_id}").json()["progress"] or {})
+                     .get("done", 0) >= 1, STUDY_S, "the study's first point", poll_s=0.05)
+        with sqlite3.connect(settings.database_path) as conn:
+            pid = conn.execute("SELECT pid FROM studies WHERE id = ?", (study_id,)).fetchone()[0]
+        assert len(_group(pid)) >= 2, "the study and its Dask worker, one process group"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=15)
+    wait_for(lambda: not _group(pid), 60.0, f"study process group {pid} gone")
+    with TestClient(create_app(settings)) as client:
+        be = Backend.__new__(Backend)
+        be.client = client
+        be.viewer = be.operator = _login(client, "otto")
+        got = _study(be, study_id)
+        assert got["state"] == "interrupted" and "resume" in got["reason"]
+        assert got["progress"]["done"] >= 1
+        assert client.post(f"/api/studies/{study_id}/resume",
+                           headers=be.operator).status_code == 200
+        end = _wait_state(be, study_id, ("done", "failed", "cancelled", "interrupted"))
+        assert end["state"] == "done", _log(be, study_id)
+        assert end["progress"]["done"] == 6 and end["progress"]["cached"] >= 1

@@ -65,7 +65,8 @@ def test_operator_launches_a_study_and_sees_it_done(page: Any, stack: Stack, bro
     for i in range(2):
         img = plots.nth(i)
         img.scroll_into_view_if_needed()
-        page.wait_for_function("(el) => el.complete && el.naturalWidth > 0", arg=img.element_handle())
+        page.wait_for_function("(el) => el.complete && el.naturalWidth > 0",
+                               arg=img.element_handle())
     row = page.locator("#studies tbody tr").first
     expect(row.locator(".badge")).to_have_text("done")
     expect(row.get_by_role("button", name="Cancel")).to_have_count(0)
