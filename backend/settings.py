@@ -85,7 +85,7 @@ class Settings(BaseSettings):
     # this client's CA, certificate and key, all three or none: Dask's own configuration),
     # and how many studies run at once (the others wait, queued).
     studies_dir: Path = Path("studies")
-    study_scheduler: str | None = Field(default=None, pattern=r"^tls://[^\s]+$")
+    study_scheduler: str | None = None
     study_tls_ca_file: Path | None = None
     study_tls_cert: Path | None = None
     study_tls_key: Path | None = None
@@ -133,6 +133,10 @@ class Settings(BaseSettings):
 
     @model_validator(mode="after")
     def _study_tls(self) -> Settings:
+        if self.study_scheduler is not None and not self.study_scheduler.startswith("tls://"):
+            raise ValueError(f"HEVBENCH_STUDY_SCHEDULER {self.study_scheduler!r}: only tls:// "
+                             "schedulers (a plain tcp:// one runs whatever anyone who reaches "
+                             "it sends; docs/studies.md)")
         files = (self.study_tls_ca_file, self.study_tls_cert, self.study_tls_key)
         if any(f is not None for f in files) and not all(f is not None for f in files):
             raise ValueError("HEVBENCH_STUDY_TLS_CA_FILE, HEVBENCH_STUDY_TLS_CERT and "

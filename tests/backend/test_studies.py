@@ -298,3 +298,72 @@ def test_a_killed_backend_leaves_no_study_behind_and_it_resumes(tmp_path: Path) 
         end = _wait_state(be, study_id, ("done", "failed", "cancelled", "interrupted"))
         assert end["state"] == "done", _log(be, study_id)
         assert end["progress"]["done"] == 6 and end["progress"]["cached"] >= 1
+
+
+def test_a_study_runs_on_the_configured_tls_scheduler(tmp_path: Path) -> None:
+    """``HEVBENCH_STUDY_SCHEDULER`` with its certificate files: the study's points run on that
+    scheduler's worker (``dask scheduler`` / ``dask worker`` processes, loopback, TLS with
+    client certificates), not on a LocalCluster of the study's own."""
+    from dask.distributed import Client, Security
+
+    from tests.model.test_study import _pem_files
+
+    pem = _pem_files(tmp_path)
+    tls = ["--tls-ca-file", pem["ca"], "--tls-cert", pem["cert"], "--tls-key", pem["key"]]
+    dport = free_port()
+    addr = f"tls://127.0.0.1:{dport}"
+    dask_bin = str(Path(sys.executable).parent / "dask")
+    procs = [subprocess.Popen([dask_bin, "scheduler", "--host", "127.0.0.1", "--port",
+                               str(dport), "--no-dashboard", "--protocol", "tls", *tls],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    procs.append(subprocess.Popen([dask_bin, "worker", addr, "--host", "127.0.0.1",
+                                   "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
+                                   "--death-timeout", "60", *tls], cwd=REPO,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    sec = Security(require_encryption=True, tls_ca_file=pem["ca"],
+                   tls_client_cert=pem["cert"], tls_client_key=pem["key"])
+    try:
+        def one_worker() -> bool:
+            try:
+                with Client(addr, timeout=5, security=sec) as c:
+                    return len(c.scheduler_info()["workers"]) == 1
+            except OSError:
+                return False
+
+        wait_for(one_worker, 60.0, "the dask worker registered", poll_s=0.5)
+        port = free_port()
+        settings = _settings(tmp_path, port).model_copy(update={
+            "study_scheduler": addr, "study_tls_ca_file": Path(pem["ca"]),
+            "study_tls_cert": Path(pem["cert"]), "study_tls_key": Path(pem["key"])})
+        with TestClient(create_app(settings)) as client:
+            be = Backend(client, settings, port)
+            assert _upload(be, TINY, be.operator).status_code == 201
+            study_id = be.client.post("/api/studies", headers=be.operator,
+                                      json={"file": "tiny"}).json()["id"]
+            end = _wait_state(be, study_id, ("done", "failed", "cancelled", "interrupted"))
+            assert end["state"] == "done", _log(be, study_id)
+        with Client(addr, timeout=5, security=sec) as c:
+            prefixes = c.run_on_scheduler(lambda dask_scheduler: list(
+                dask_scheduler.task_prefixes))
+        assert "run_point" in prefixes
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
+
+
+def test_study_scheduler_settings_are_checked(tmp_path: Path) -> None:
+    import pydantic
+
+    with pytest.raises(pydantic.ValidationError, match="go together"):
+        make_settings(tmp_path, free_port(), study_scheduler="tls://127.0.0.1:8786",
+                      study_tls_ca_file=tmp_path / "ca.pem")
+    with pytest.raises(pydantic.ValidationError, match="only tls://"):
+        make_settings(tmp_path, free_port(), study_scheduler="tcp://127.0.0.1:8786")
+    with pytest.raises(pydantic.ValidationError, match="set it too"):
+        make_settings(tmp_path, free_port(), study_tls_ca_file=tmp_path / "a",
+                      study_tls_cert=tmp_path / "b", study_tls_key=tmp_path / "c")
