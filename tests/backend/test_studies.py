@@ -189,6 +189,13 @@ def test_cancel_interrupt_by_a_restart_and_resume(tmp_path: Path) -> None:
         first = be.client.post("/api/studies", headers=be.operator,
                                json={"file": "longer"}).json()["id"]
         _wait_state(be, first, ("running",))
+        # one study at a time (STUDY_MAX_RUNNING 1): another waits, queued; cancelled so
+        queued = be.client.post("/api/studies", headers=be.operator,
+                                json={"file": "longer"}).json()["id"]
+        assert _study(be, queued)["state"] == "queued"
+        r = be.client.post(f"/api/studies/{queued}/cancel", headers=be.operator)
+        assert r.status_code == 200 and r.json()["state"] == "cancelled"
+        assert _study(be, first)["state"] == "running"
         r = be.client.post(f"/api/studies/{first}/cancel", headers=be.viewer)
         assert r.status_code == 403
         r = be.client.post(f"/api/studies/{first}/cancel", headers=be.operator)
@@ -220,10 +227,12 @@ def test_cancel_interrupt_by_a_restart_and_resume(tmp_path: Path) -> None:
         res = be.client.get(f"/api/studies/{second}/results", headers=be.viewer).json()
         assert res["total"] == 6 and res["complete"]
         trail = be.client.get("/api/studies/audit", headers=be.viewer).json()
-        assert [(a["name"], a["username"]) for a in reversed(trail)] == [
-            ("study.launch", "otto"), ("study.cancel", "otto"), ("study.cancel", "otto"),
-            ("study.launch", "admin"), ("study.resume", "otto")]
-        assert [a["accepted"] for a in reversed(trail)] == [True, True, False, True, True]
+        assert [(a["name"], a["username"], a["run_id"]) for a in reversed(trail)] == [
+            ("study.launch", "otto", first), ("study.launch", "otto", queued),
+            ("study.cancel", "otto", queued), ("study.cancel", "otto", first),
+            ("study.cancel", "otto", first), ("study.launch", "admin", second),
+            ("study.resume", "otto", second)]
+        assert [a["accepted"] for a in reversed(trail)] == [True] * 4 + [False, True, True]
         r = be.client.delete(f"/api/studies/{second}", headers=be.viewer)
         assert r.status_code == 403
         r = be.client.delete(f"/api/studies/{second}", headers=be.operator)

@@ -73,8 +73,20 @@ def test_operator_launches_a_study_and_sees_it_done(page: Any, stack: Stack, bro
     page.evaluate("window.scrollTo(0, 0)")
     shot(page, "studies-02-done", full_page=True)
 
-    # a viewer sees the study, its table and plots; launch, upload and delete are not theirs
+    # the study's own page (index.html, served with a CSP of its own): its pictures load
     study_id = page.url.rsplit("/", 1)[1]
+    with page.context.expect_page() as opened:
+        page.get_by_role("link", name="the study's page").click()
+    own = opened.value
+    own.wait_for_load_state()
+    expect(own.locator("h1")).to_have_text("study ui_tiny")
+    expect(own.locator("table tr")).to_have_count(3)
+    own.wait_for_function("[...document.images].length === 2 && "
+                          "[...document.images].every((i) => i.complete && i.naturalWidth > 0)")
+    shot(own, "studies-04-own-page")
+    own.close()
+
+    # a viewer sees the study, its table and plots; launch, upload and delete are not theirs
     ctx = browser.new_context(viewport={"width": 1280, "height": 720})
     viewer = ctx.new_page()
     try:
