@@ -133,7 +133,7 @@ def _study(args: argparse.Namespace) -> int:
                      progress=not args.quiet, security=security)
     errors = list(iter_errors(rows))
     print(f"study {study.name}: {len(rows)} runs, {len(errors)} failed; results in {out}/ "
-          "(results.csv, results.json, study.png)")
+          "(results.parquet, results.csv, study.png, index.html, progress.json)")
     for e in errors:
         print(f"  {e}")
     return 0
