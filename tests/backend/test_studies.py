@@ -376,3 +376,22 @@ def test_study_scheduler_settings_are_checked(tmp_path: Path) -> None:
     with pytest.raises(pydantic.ValidationError, match="set it too"):
         make_settings(tmp_path, free_port(), study_tls_ca_file=tmp_path / "a",
                       study_tls_cert=tmp_path / "b", study_tls_key=tmp_path / "c")
+
+
+def test_a_study_that_cannot_run_fails_with_the_reason(tmp_path: Path) -> None:
+    """The scheduler's certificate files missing: the study process refuses at once; the
+    study is failed and its reason is the process's own message."""
+    port = free_port()
+    settings = _settings(tmp_path, port).model_copy(update={
+        "study_scheduler": "tls://127.0.0.1:8786", "study_tls_ca_file": tmp_path / "no-ca.pem",
+        "study_tls_cert": tmp_path / "no-cert.pem", "study_tls_key": tmp_path / "no-key.pem"})
+    with TestClient(create_app(settings)) as client:
+        be = Backend(client, settings, port)
+        assert _upload(be, TINY, be.operator).status_code == 201
+        study_id = be.client.post("/api/studies", headers=be.operator,
+                                  json={"file": "tiny"}).json()["id"]
+        end = _wait_state(be, study_id, ("done", "failed", "cancelled", "interrupted"))
+        assert end["state"] == "failed"
+        assert "exited with 2" in end["reason"] and "no-ca.pem: no such file" in end["reason"]
+        r = be.client.post(f"/api/studies/{study_id}/resume", headers=be.operator)
+        assert r.status_code == 200 and r.json()["state"] in ("queued", "running", "failed")
