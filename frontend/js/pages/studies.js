@@ -38,15 +38,24 @@ function cell(v) {
 function launchCard(ctx, files, pick, onLaunched, reload) {
   const canRun = ctx.me.role !== "viewer";
   const usable = files.filter((f) => !f.error);
-  const select = h("select", { id: "study-file", name: "file", disabled: !usable.length },
-    files.map((f) => h("option", { value: f.name, disabled: !!f.error },
+  const select = h("select", { id: "study-file", name: "file", disabled: !files.length },
+    files.map((f) => h("option", { value: f.name },
       f.error ? `${f.name} (does not validate)` : `${f.name} — ${f.design.replace("_", " ")}, ${f.points} points${f.source === "uploaded" ? `, uploaded by ${f.owner}` : ""}`)));
   const wanted = pick || sessionStorage.getItem(PICK_KEY);
   const first = usable.find((f) => f.name === wanted) || usable[0];
   if (first) select.value = first.name;
   const about = h("dl", { class: "kv compact", id: "study-file-about" });
+  const launch = h("button", { type: "submit", class: "primary", id: "study-launch" }, "Launch study");
+  const why = h("small", { class: "why", id: "launch-why" });
+  const msg = h("div", { id: "launch-msg", "aria-live": "polite" });
+  // what keeps Launch disabled, "" when nothing does
+  const launchWhy = (f) => (!canRun ? VIEWER_WHY : !f ? "no study file" : f.error ? "this study file does not validate" : "");
   const showAbout = () => {
     const f = files.find((x) => x.name === select.value);
+    const reason = launchWhy(f);
+    launch.disabled = !!reason;
+    launch.title = reason;
+    why.textContent = reason;
     about.replaceChildren();
     if (!f) return;
     if (f.error) { about.append(h("dt", {}, "Problem"), h("dd", {}, h("pre", { class: "error reason" }, f.error))); return; }
@@ -57,14 +66,11 @@ function launchCard(ctx, files, pick, onLaunched, reload) {
   };
   select.addEventListener("change", showAbout);
   showAbout();
-  const msg = h("div", { id: "launch-msg", "aria-live": "polite" });
-  const launch = h("button", { type: "submit", class: "primary", id: "study-launch",
-    disabled: !canRun || !usable.length, title: canRun ? "" : VIEWER_WHY }, "Launch study");
   const form = h("form", { class: "card", "aria-labelledby": "launch-title" },
     h("h2", { id: "launch-title" }, "Launch a study"),
     usable.length ? null : h("p", { class: "empty" }, "No study file validates: upload one."),
     field("Study file", select), about,
-    h("div", { class: "form-actions" }, launch, canRun ? null : h("small", { class: "why" }, VIEWER_WHY)),
+    h("div", { class: "form-actions" }, launch, why),
     msg);
   form.addEventListener("submit", async (ev) => {
     ev.preventDefault();
@@ -77,7 +83,7 @@ function launchCard(ctx, files, pick, onLaunched, reload) {
       onLaunched(s.id);
     } catch (e) {
       msg.append(h("pre", { class: "error reason", role: "alert" }, e.message));
-    } finally { launch.disabled = !canRun; }
+    } finally { showAbout(); }
   });
   return h("div", { class: "study-top" }, form, uploadCard(ctx, reload));
 }
