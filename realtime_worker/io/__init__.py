@@ -3,6 +3,7 @@
 - ``vehicle_files``: vehicle YAML (``configs/vehicles/``) -> ``model.params.VehicleParams``.
 - ``map_files``: component maps (``maps/``) -> ``model.maps`` tables.
 - ``cycle_files``: drive-cycle CSV files and the built-in cycle library (``cycles/``).
+- ``study_files``: design-study YAML (``studies/``): the schema, checked (vehicles, cycles).
 - ``fmu_ice``: an ICE as an FMI 2.0 or 3.0 FMU with its variable-mapping YAML (fmpy).
 - ``zenoh_config``: zenoh session settings (explicit endpoints, no multicast scouting).
 - ``yaml_unique``: YAML loading that refuses duplicate keys.

@@ -32,7 +32,7 @@ def test_console_and_viewer_run_under_the_csp(playwright_instance: Any, stack: S
         page.on("console", lambda m: violations.append(f"{m.text} @ {m.location}")
                 if "Content Security Policy" in m.text else None)
         login(page, stack, "otto")
-        for view in ("benches", "params", "cycles", "history"):
+        for view in ("benches", "params", "cycles", "history", "studies"):
             page.goto(f"{stack.url}/#/{view}")
             page.wait_for_load_state("networkidle")
         # the console shows the viewer once a run sends data ("Waiting for a run" before)
