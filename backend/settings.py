@@ -84,6 +84,18 @@ class Settings(BaseSettings):
     # much longer than rpc_timeout_s (its worker probes it once per boot: keep this at least
     # the workers' own fmu_probe_timeout_s)
     fmu_probe_timeout_s: float = Field(default=30.0, gt=0, le=600)
+    # Design studies (backend/studies.py, docs/studies.md): the study files offered besides
+    # uploads, the Dask scheduler they run on (unset: a LocalCluster on 127.0.0.1 of
+    # `study_workers` processes, TLS with a certificate of its own; else tls://host:port with
+    # this client's CA, certificate and key, all three or none: Dask's own configuration),
+    # and how many studies run at once (the others wait, queued).
+    studies_dir: Path = Path("studies")
+    study_scheduler: str | None = None
+    study_tls_ca_file: Path | None = None
+    study_tls_cert: Path | None = None
+    study_tls_key: Path | None = None
+    study_workers: int = Field(default=2, ge=1, le=64)
+    study_max_running: int = Field(default=1, ge=1, le=8)
     command_rate_per_s: float = Field(default=5.0, gt=0)
     command_burst: int = Field(default=10, gt=0)
     live_rate_hz: float = Field(default=20.0, gt=0, le=100)
@@ -124,6 +136,21 @@ class Settings(BaseSettings):
                              "(HTTPS) or neither (plain HTTP)")
         return self
 
+    @model_validator(mode="after")
+    def _study_tls(self) -> Settings:
+        if self.study_scheduler is not None and not self.study_scheduler.startswith("tls://"):
+            raise ValueError(f"HEVBENCH_STUDY_SCHEDULER {self.study_scheduler!r}: only tls:// "
+                             "schedulers (a plain tcp:// one runs whatever anyone who reaches "
+                             "it sends; docs/studies.md)")
+        files = (self.study_tls_ca_file, self.study_tls_cert, self.study_tls_key)
+        if any(f is not None for f in files) and not all(f is not None for f in files):
+            raise ValueError("HEVBENCH_STUDY_TLS_CA_FILE, HEVBENCH_STUDY_TLS_CERT and "
+                             "HEVBENCH_STUDY_TLS_KEY go together: set all three or none")
+        if self.study_scheduler is None and any(f is not None for f in files):
+            raise ValueError("HEVBENCH_STUDY_TLS_* are the certificate files of "
+                             "HEVBENCH_STUDY_SCHEDULER (tls://host:port): set it too")
+        return self
+
     @property
     def tls(self) -> bool:
         return self.tls_cert is not None
@@ -143,6 +170,11 @@ class Settings(BaseSettings):
     @property
     def uploads_dir(self) -> Path:
         return self.data_dir / "cycles"
+
+    @property
+    def studies_out_dir(self) -> Path:
+        """Each launched study's output folder: ``<data_dir>/studies/<id>/``."""
+        return self.data_dir / "studies"
 
     @property
     def fmus_dir(self) -> Path:

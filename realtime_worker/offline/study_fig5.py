@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from realtime_worker.offline.study import Study
+    from realtime_worker.io.study_files import Study
 
 FIG5_FILE = "fig5_points.png"
 
@@ -69,7 +69,7 @@ def _label(index: int, point: dict[str, Any]) -> str:
 def with_choice(study: Study, override: list[int] | str | None, total: int) -> Study:
     """The study with ``override`` as its Fig. 5 choice (None: the file's), checked against
     its ``total`` points before anything runs."""
-    from realtime_worker.offline.study import Fig5, StudyError
+    from realtime_worker.io.study_files import Fig5, StudyError
 
     if override is not None:
         try:
@@ -90,15 +90,16 @@ def write_fig5(study: Study, all_points: list[dict[str, Any]], rows: list[dict[s
     """Run the chosen points (``with_choice``) again with their series and draw them; the
     images written (``[FIG5_FILE]`` or none). A chosen point that does not run is left out
     and named in the figure's title."""
+    from realtime_worker.io.study_files import study_cycle
     from realtime_worker.offline import plots
     from realtime_worker.offline.simulate import run_cycle
-    from realtime_worker.offline.study import cycle_of, point_vehicle
+    from realtime_worker.offline.study import point_vehicle
 
     chosen = [i for i in chosen_points(study, rows) if i < len(all_points)]
     if not chosen:
         return []
     cycle_name = study.fig5.cycle or study.cycles[0]
-    cycle = cycle_of(cycle_name)
+    cycle = study_cycle(cycle_name)
     runs = []
     labels = []
     left_out = []
