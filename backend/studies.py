@@ -50,6 +50,7 @@ RESUMABLE = ("cancelled", "failed", "interrupted")
 MAX_STUDY_YAML_BYTES = 64 * 1024
 # the files of a study's folder the API serves (offline/study_plots.py, offline/study.py)
 SERVED_FILES = {"study.png": "image/png", "pareto.png": "image/png",
+                "fig5_points.png": "image/png",
                 "index.html": "text/html; charset=utf-8", "results.csv": "text/csv",
                 "results.parquet": "application/vnd.apache.parquet",
                 "study.log": "text/plain; charset=utf-8"}

@@ -44,7 +44,7 @@ router = APIRouter(prefix="/api/studies", tags=["studies"])
 _ID = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
 # the audit trail's bench of study actions (a study runs on no bench; "" is no bench's name)
 AUDIT_BENCH = ""
-PLOTS = ("study.png", "pareto.png", "index.html")
+PLOTS = ("study.png", "pareto.png", "fig5_points.png", "index.html")
 
 
 def _row(svc: Services, study_id: str) -> dict[str, Any]:
@@ -234,8 +234,8 @@ def results(study_id: str, _: Viewer, svc: ServicesDep,
             responses={200: {"content": {t.split(";")[0]: {} for t in SERVED_FILES.values()}},
                        404: {"description": "not (yet) in the study's folder"}})
 def study_file(study_id: str, name: str, _: Viewer, svc: ServicesDep) -> FileResponse:
-    """A file of the study's folder: ``study.png``, ``pareto.png``, ``index.html``,
-    ``results.csv``, ``results.parquet``, ``study.log``."""
+    """A file of the study's folder: ``study.png``, ``pareto.png``, ``fig5_points.png``,
+    ``index.html``, ``results.csv``, ``results.parquet``, ``study.log``."""
     _row(svc, study_id)
     if name not in SERVED_FILES:
         raise HTTPException(status.HTTP_404_NOT_FOUND,

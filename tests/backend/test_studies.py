@@ -116,7 +116,7 @@ def test_operator_launches_a_tiny_study_and_a_viewer_sees_it(be: Backend) -> Non
     assert end["state"] == "done", _log(be, study_id)
     assert end["progress"]["total"] == 2 and end["progress"]["done"] == 2
     assert end["progress"]["failed"] == 0
-    assert end["plots"] == ["study.png", "pareto.png", "index.html"]
+    assert end["plots"] == ["study.png", "pareto.png", "fig5_points.png", "index.html"]
 
     res = be.client.get(f"/api/studies/{study_id}/results", headers=be.viewer).json()
     assert res["complete"] and res["total"] == 2 and len(res["rows"]) == 2
@@ -128,9 +128,10 @@ def test_operator_launches_a_tiny_study_and_a_viewer_sees_it(be: Backend) -> Non
                          headers=be.viewer).json()
     assert page["total"] == 2 and page["rows"] == res["rows"][1:]
 
-    png = be.client.get(f"/api/studies/{study_id}/files/study.png", headers=be.viewer)
-    assert png.status_code == 200 and png.headers["content-type"] == "image/png"
-    assert png.content.startswith(b"\x89PNG")
+    for name in ("study.png", "fig5_points.png"):
+        png = be.client.get(f"/api/studies/{study_id}/files/{name}", headers=be.viewer)
+        assert png.status_code == 200 and png.headers["content-type"] == "image/png"
+        assert png.content.startswith(b"\x89PNG")
     html = be.client.get(f"/api/studies/{study_id}/files/index.html", headers=be.viewer)
     assert html.status_code == 200 and "pareto.png" in html.text
     assert "script-src" not in html.headers["content-security-policy"]

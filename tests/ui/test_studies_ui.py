@@ -61,12 +61,14 @@ def test_operator_launches_a_study_and_sees_it_done(page: Any, stack: Stack, bro
     expect(page.locator("#results-range")).to_have_text("rows 1–2 of 2")
     expect(page.locator("#results-table thead")).to_contain_text("hybridisation.doh")
     plots = page.locator("#study-plots img")
-    expect(plots).to_have_count(2)
-    for i in range(2):
+    expect(plots).to_have_count(3)  # factor effects, Pareto front, Fig. 5 of its points
+    for i in range(3):
         img = plots.nth(i)
         img.scroll_into_view_if_needed()
-        page.wait_for_function("(el) => el.complete && el.naturalWidth > 0",
-                               arg=img.element_handle())
+        # (no wait_for_function: its polling evaluates a string, which the console's CSP
+        # forbids)
+        expect(img).to_have_js_property("complete", True)
+        assert img.evaluate("(el) => el.naturalWidth") > 0
     row = page.locator("#studies tbody tr").first
     expect(row.locator(".badge")).to_have_text("done")
     expect(row.get_by_role("button", name="Cancel")).to_have_count(0)
@@ -81,8 +83,11 @@ def test_operator_launches_a_study_and_sees_it_done(page: Any, stack: Stack, bro
     own.wait_for_load_state()
     expect(own.locator("h1")).to_have_text("study ui_tiny")
     expect(own.locator("table tr")).to_have_count(3)
-    own.wait_for_function("[...document.images].length === 2 && "
-                          "[...document.images].every((i) => i.complete && i.naturalWidth > 0)")
+    own_imgs = own.locator("img")
+    expect(own_imgs).to_have_count(3)
+    for i in range(3):
+        expect(own_imgs.nth(i)).to_have_js_property("complete", True)
+        assert own_imgs.nth(i).evaluate("(el) => el.naturalWidth") > 0
     shot(own, "studies-04-own-page")
     own.close()
 

@@ -155,6 +155,9 @@ function studiesTable(ctx, studies, selected, refresh) {
 }
 
 // One study: state, reason, progress, plots, the results table (paged).
+const PLOT_NAMES = { "study.png": "Factor effects", "pareto.png": "Pareto front",
+  "fig5_points.png": "ICE operating points of chosen points (paper Fig. 5)" };
+
 function detailView(ctx, s, refresh) {
   const base = `/api/studies/${enc(s.id)}/files`;
   const stamp = enc(String((s.progress && s.progress.updated_at) || s.ended_at || ""));
@@ -173,8 +176,8 @@ function detailView(ctx, s, refresh) {
     progressOf(s),
     h("div", { class: "row-actions study-links" }, actions(ctx, s, refresh), links),
     pics.length ? h("div", { class: "study-plots", id: "study-plots" }, pics.map((p) =>
-      h("figure", {}, h("img", { src: `${base}/${p}?v=${stamp}`, alt: `${p === "pareto.png" ? "Pareto front" : "factor effects"} of study ${s.id}` }),
-        h("figcaption", {}, p === "pareto.png" ? "Pareto front" : "Factor effects"))))
+      h("figure", {}, h("img", { src: `${base}/${p}?v=${stamp}`, alt: `${PLOT_NAMES[p] || p} of study ${s.id}` }),
+        h("figcaption", {}, PLOT_NAMES[p] || p))))
       : h("p", { class: "hint" }, ACTIVE.includes(s.state) ? "The plots come when the study ends." : "No plots."),
     h("div", { id: "study-results" }, h("p", { class: "hint" }, "Loading the results…")));
 }
