@@ -1,12 +1,15 @@
-"""Helpers shared by the integration tests: free loopback ports and deadline waits."""
+"""Helpers shared by the integration tests: free loopback ports, deadline waits, a Dask
+scheduler and worker of a test's own."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import random
 import socket
+import subprocess
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -82,3 +85,70 @@ def backend_healthy(base_url: str, **client: Any) -> bool:
         return httpx.get(f"{base_url}/api/health", timeout=1, **client).status_code == 200
     except httpx.HTTPError:
         return False
+
+
+def stop_processes(procs: Iterable[subprocess.Popen[Any]], timeout_s: float = 5.0) -> None:
+    """Each process still running: SIGTERM, and SIGKILL if it has not ended ``timeout_s``
+    later."""
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
+
+
+def dask_pem_files(tmp_path: Path) -> dict[str, str]:
+    """A CA-signed certificate and key of their own (``Security.temporary``), as the files the
+    ``dask`` commands take: {"ca", "cert", "key"} -> path."""
+    from dask.distributed import Security
+
+    sec = Security.temporary()
+    files = {"ca": sec.tls_ca_file, "cert": sec.tls_client_cert, "key": sec.tls_client_key}
+    out = {}
+    for name, pem in files.items():
+        f = tmp_path / f"{name}.pem"
+        f.write_text(str(pem))
+        f.chmod(0o600)
+        out[name] = str(f)
+    return out
+
+
+@contextlib.contextmanager
+def dask_tls_cluster(tmp_path: Path, cwd: Path) -> Iterator[tuple[str, dict[str, str]]]:
+    """A ``dask scheduler`` and one ``dask worker`` (processes, loopback, TLS with the
+    certificate files of ``dask_pem_files``, no dashboards), up once the worker has
+    registered: yields (scheduler address, the files); both stopped at the end."""
+    import sys
+
+    from dask.distributed import Client, Security
+
+    pem = dask_pem_files(tmp_path)
+    tls = ["--tls-ca-file", pem["ca"], "--tls-cert", pem["cert"], "--tls-key", pem["key"]]
+    port = free_port()
+    addr = f"tls://127.0.0.1:{port}"
+    dask_bin = str(Path(sys.executable).parent / "dask")
+    procs = [subprocess.Popen([dask_bin, "scheduler", "--host", "127.0.0.1", "--port",
+                               str(port), "--no-dashboard", "--protocol", "tls", *tls],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs.append(subprocess.Popen([dask_bin, "worker", addr, "--host", "127.0.0.1",
+                                       "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
+                                       "--death-timeout", "60", *tls], cwd=cwd,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        sec = Security(require_encryption=True, tls_ca_file=pem["ca"],
+                       tls_client_cert=pem["cert"], tls_client_key=pem["key"])
+
+        def one_worker() -> bool:
+            try:
+                with Client(addr, timeout=5, security=sec) as c:
+                    return len(c.scheduler_info()["workers"]) == 1
+            except OSError:
+                return False
+
+        wait_for(one_worker, 60.0, "the dask worker registered", poll_s=0.5)
+        yield addr, pem
+    finally:
+        stop_processes(reversed(procs), 15.0)

@@ -25,7 +25,7 @@ from backend.zenoh_identity import (
     with_default_identity,
 )
 from realtime_worker.io import zenoh_auth
-from tests.helpers import free_port, wait_for
+from tests.helpers import free_port, stop_processes, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 REAL_BENCH = "virtual"  # configs/benches/virtual.yaml
@@ -161,14 +161,7 @@ class Backend:
         return r.json() if r.status_code == 200 else {}
 
     def stop_workers(self) -> None:
-        for proc in self.procs:
-            if proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(timeout=5)
+        stop_processes(self.procs)
 
 
 def make_settings(tmp: Path, zenoh_port: int, **changes: Any) -> Settings:

@@ -32,7 +32,7 @@ from realtime_worker.io import zenoh_auth
 from realtime_worker.io.zenoh_config import ZenohSettings, build_config
 from realtime_worker.runtime.results_server import ResultsServer
 from tests.backend.conftest import REPO, Backend, make_settings
-from tests.helpers import free_port, wait_for
+from tests.helpers import free_port, stop_processes, wait_for
 
 pytestmark = pytest.mark.timeout(120)
 BENCH = "flaky"
@@ -306,11 +306,6 @@ def test_backend_killed_mid_copy_resumes_after_restart(tmp_path: Path) -> None:
         assert {n: st["state"] for n, st in read_transfer(run_dir).items()} == {
             "run.json": "complete", "events.json": "complete", "recording.mf4": "complete"}
     finally:
-        if proc is not None and proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=5)
+        if proc is not None:
+            stop_processes([proc], 20.0)
         peer.close()

@@ -316,31 +316,11 @@ def test_a_study_runs_on_the_configured_tls_scheduler(tmp_path: Path) -> None:
     client certificates), not on a LocalCluster of the study's own."""
     from dask.distributed import Client, Security
 
-    from tests.model.test_study import _pem_files
+    from tests.helpers import dask_tls_cluster
 
-    pem = _pem_files(tmp_path)
-    tls = ["--tls-ca-file", pem["ca"], "--tls-cert", pem["cert"], "--tls-key", pem["key"]]
-    dport = free_port()
-    addr = f"tls://127.0.0.1:{dport}"
-    dask_bin = str(Path(sys.executable).parent / "dask")
-    procs = [subprocess.Popen([dask_bin, "scheduler", "--host", "127.0.0.1", "--port",
-                               str(dport), "--no-dashboard", "--protocol", "tls", *tls],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    procs.append(subprocess.Popen([dask_bin, "worker", addr, "--host", "127.0.0.1",
-                                   "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
-                                   "--death-timeout", "60", *tls], cwd=REPO,
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-    sec = Security(require_encryption=True, tls_ca_file=pem["ca"],
-                   tls_client_cert=pem["cert"], tls_client_key=pem["key"])
-    try:
-        def one_worker() -> bool:
-            try:
-                with Client(addr, timeout=5, security=sec) as c:
-                    return len(c.scheduler_info()["workers"]) == 1
-            except OSError:
-                return False
-
-        wait_for(one_worker, 60.0, "the dask worker registered", poll_s=0.5)
+    with dask_tls_cluster(tmp_path, REPO) as (addr, pem):
+        sec = Security(require_encryption=True, tls_ca_file=pem["ca"],
+                       tls_client_cert=pem["cert"], tls_client_key=pem["key"])
         port = free_port()
         settings = _settings(tmp_path, port).model_copy(update={
             "study_scheduler": addr, "study_tls_ca_file": Path(pem["ca"]),
@@ -356,14 +336,6 @@ def test_a_study_runs_on_the_configured_tls_scheduler(tmp_path: Path) -> None:
             prefixes = c.run_on_scheduler(lambda dask_scheduler: list(
                 dask_scheduler.task_prefixes))
         assert "run_point" in prefixes
-    finally:
-        for p in reversed(procs):
-            p.terminate()
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=5)
 
 
 def test_study_scheduler_settings_are_checked(tmp_path: Path) -> None:

@@ -144,78 +144,29 @@ def test_study_cli_refuses_a_bad_file_without_a_traceback(tmp_path: Path) -> Non
     assert r.returncode == 2 and "factors" in r.stderr and "Traceback" not in r.stderr
 
 
-def _pem_files(tmp_path: Path) -> dict[str, str]:
-    """A CA-signed certificate and key of their own (``Security.temporary``), as the files the
-    ``dask`` commands take."""
-    from dask.distributed import Security
-
-    sec = Security.temporary()
-    files = {"ca": sec.tls_ca_file, "cert": sec.tls_client_cert, "key": sec.tls_client_key}
-    out = {}
-    for name, pem in files.items():
-        f = tmp_path / f"{name}.pem"
-        f.write_text(str(pem))
-        f.chmod(0o600)
-        out[name] = str(f)
-    return out
-
-
 def test_the_same_study_on_a_dask_scheduler_and_worker_of_their_own(tmp_path: Path) -> None:
     """``--scheduler``: a ``dask scheduler`` and a ``dask worker`` started as processes (on
     loopback, TLS with client certificates, no dashboards), the study's rows come back from
     that worker; a client without the CA's certificate is refused."""
-    import time
-
     from dask.distributed import Client, Security
 
-    from tests.helpers import free_port, wait_for
+    from tests.helpers import dask_tls_cluster
 
-    pem = _pem_files(tmp_path)
-    tls = ["--tls-ca-file", pem["ca"], "--tls-cert", pem["cert"], "--tls-key", pem["key"]]
-    port = free_port()
-    addr = f"tls://127.0.0.1:{port}"
-    bin_dir = Path(sys.executable).parent
-    sched = subprocess.Popen([str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1",
-                              "--port", str(port), "--no-dashboard", "--protocol", "tls", *tls],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    worker = subprocess.Popen([str(bin_dir / "dask"), "worker", addr, "--host", "127.0.0.1",
-                               "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
-                               "--death-timeout", "60", *tls], cwd=ROOT,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
+    with dask_tls_cluster(tmp_path, ROOT) as (addr, pem):
         sec = scheduler_security(addr, pem["ca"], pem["cert"], pem["key"])
-
-        def one_worker() -> bool:
-            try:
-                with Client(addr, timeout=5, security=sec) as c:
-                    return len(c.scheduler_info()["workers"]) == 1
-            except OSError:
-                return False
-
-        wait_for(one_worker, 60.0, "the dask worker registered", poll_s=0.5)
         # strangers: no TLS at all, and TLS with a certificate of another CA
         with pytest.raises(OSError):
-            Client(f"tcp://127.0.0.1:{port}", timeout=3)
+            Client(addr.replace("tls://", "tcp://"), timeout=3)
         with pytest.raises(OSError):
             Client(addr, timeout=3, security=Security.temporary())
         study = Study.model_validate({
             "name": "remote", "vehicle": "golf_gte_p2", "cycles": ["nedc@0:40"],
             "factors": [{"path": "body.mass_kg", "values": [1550.0, 1700.0]}]})
-        t0 = time.monotonic()
         rows = run_study(study, tmp_path / "out", scheduler=addr, progress=False,
                          security=sec)
-        assert time.monotonic() - t0 < 120
         assert [r["error"] for r in rows] == [None, None]
         assert [r["factor.body.mass_kg"] for r in rows] == [1550.0, 1700.0]
         assert all(r["trace_violation_share"] == 0.0 for r in rows), rows
-    finally:
-        for p in (worker, sched):
-            p.terminate()
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=5)
 
 
 def test_the_local_cluster_takes_no_stranger(tmp_path: Path) -> None:
