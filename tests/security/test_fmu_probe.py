@@ -66,18 +66,27 @@ def toy_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return Path(pythonfmu_builder.FmuBuilder.build_FMU(src, dest=d)).resolve()
 
 
+# this process's children before a test (e.g. the resource tracker that multiprocessing
+# starts once, at the suite's first Dask LocalCluster, and keeps to the end)
+_BEFORE: set[int] = set()
+
+
 @pytest.fixture
 def own_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """The probe's temporary folders go here, to be counted."""
+    """The probe's temporary folders go here, to be counted; the child processes there are
+    before the test are noted."""
     d = tmp_path / "tmp"
     d.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(d))
+    _BEFORE.clear()
+    _BEFORE.update(p.pid for p in psutil.Process().children(recursive=True))
     return d
 
 
 def _no_probe_left(tmp: Path) -> None:
     assert list(tmp.iterdir()) == []  # its folder (extracted FMU, stderr) removed
-    assert psutil.Process().children(recursive=True) == []  # no probe process left
+    new = [p for p in psutil.Process().children(recursive=True) if p.pid not in _BEFORE]
+    assert new == []  # no probe process (nor one it started) left
 
 
 def test_a_good_fmu_passes_with_its_outputs(native: dict[str, Path], own_tmp: Path) -> None:
