@@ -310,6 +310,14 @@ def test_a_killed_backend_leaves_no_study_behind_and_it_resumes(tmp_path: Path) 
         assert end["progress"]["done"] == 6 and end["progress"]["cached"] >= 1
 
 
+def _upload_and_run_tiny(be: Backend) -> tuple[dict[str, Any], str]:
+    """Upload TINY, launch it, wait until it ends: (its final state, its id)."""
+    assert _upload(be, TINY, be.operator).status_code == 201
+    study_id = be.client.post("/api/studies", headers=be.operator,
+                              json={"file": "tiny"}).json()["id"]
+    return _wait_state(be, study_id, ("done", "failed", "cancelled", "interrupted")), study_id
+
+
 def test_a_study_runs_on_the_configured_tls_scheduler(tmp_path: Path) -> None:
     """``HEVBENCH_STUDY_SCHEDULER`` with its certificate files: the study's points run on that
     scheduler's worker (``dask scheduler`` / ``dask worker`` processes, loopback, TLS with
@@ -327,10 +335,7 @@ def test_a_study_runs_on_the_configured_tls_scheduler(tmp_path: Path) -> None:
             "study_tls_cert": Path(pem["cert"]), "study_tls_key": Path(pem["key"])})
         with TestClient(create_app(settings)) as client:
             be = Backend(client, settings, port)
-            assert _upload(be, TINY, be.operator).status_code == 201
-            study_id = be.client.post("/api/studies", headers=be.operator,
-                                      json={"file": "tiny"}).json()["id"]
-            end = _wait_state(be, study_id, ("done", "failed", "cancelled", "interrupted"))
+            end, study_id = _upload_and_run_tiny(be)
             assert end["state"] == "done", _log(be, study_id)
         with Client(addr, timeout=5, security=sec) as c:
             prefixes = c.run_on_scheduler(lambda dask_scheduler: list(
@@ -360,10 +365,7 @@ def test_a_study_that_cannot_run_fails_with_the_reason(tmp_path: Path) -> None:
         "study_tls_cert": tmp_path / "no-cert.pem", "study_tls_key": tmp_path / "no-key.pem"})
     with TestClient(create_app(settings)) as client:
         be = Backend(client, settings, port)
-        assert _upload(be, TINY, be.operator).status_code == 201
-        study_id = be.client.post("/api/studies", headers=be.operator,
-                                  json={"file": "tiny"}).json()["id"]
-        end = _wait_state(be, study_id, ("done", "failed", "cancelled", "interrupted"))
+        end, study_id = _upload_and_run_tiny(be)
         assert end["state"] == "failed"
         assert "exited with 2" in end["reason"] and "no-ca.pem: no such file" in end["reason"]
         r = be.client.post(f"/api/studies/{study_id}/resume", headers=be.operator)

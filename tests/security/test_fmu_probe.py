@@ -36,7 +36,7 @@ pythonfmu_builder = pytest.importorskip("pythonfmu.builder")
 from realtime_worker.io.fmu_ice import FmuMapping  # noqa: E402
 from realtime_worker.io.fmu_probe import FmuProbeFailed, probe_fmu  # noqa: E402
 from tests.security.worker_rig import running_rig  # noqa: E402
-from tests.thermal.test_fmu_ice import ETA, FMU_SOURCE, GOOD, LHV_J_KG  # noqa: E402
+from tests.thermal.test_fmu_ice import ETA, GOOD, LHV_J_KG, build_toy_fmu  # noqa: E402
 from tests.worker.conftest import VEHICLE, write_cycle  # noqa: E402
 from tests.worker.test_run import DONE, run_json  # noqa: E402
 
@@ -60,10 +60,7 @@ def native(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 @pytest.fixture(scope="module")
 def toy_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    d = tmp_path_factory.mktemp("toy_fmu_probe")
-    src = d / "toy_engine.py"
-    src.write_text(FMU_SOURCE)
-    return Path(pythonfmu_builder.FmuBuilder.build_FMU(src, dest=d)).resolve()
+    return build_toy_fmu(tmp_path_factory.mktemp("toy_fmu_probe"))
 
 
 # this process's children before a test (e.g. the resource tracker that multiprocessing

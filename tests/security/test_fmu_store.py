@@ -31,7 +31,7 @@ from tests.helpers import free_port, wait_for
 pytest.importorskip("fmpy")
 pythonfmu_builder = pytest.importorskip("pythonfmu.builder")
 
-from tests.thermal.test_fmu_ice import FMU_SOURCE, GOOD  # noqa: E402
+from tests.thermal.test_fmu_ice import GOOD, build_toy_fmu  # noqa: E402
 
 pytestmark = pytest.mark.timeout(420)
 B = REAL_BENCH
@@ -71,10 +71,7 @@ MAPPING3 = yaml.safe_dump({"inputs": {"speed_rad_s": "speed", "torque_demand_nm"
 
 @pytest.fixture(scope="module")
 def toy_fmu(tmp_path_factory: pytest.TempPathFactory) -> bytes:
-    d = tmp_path_factory.mktemp("fmu_store")
-    src = d / "toy_engine.py"
-    src.write_text(FMU_SOURCE)
-    return Path(pythonfmu_builder.FmuBuilder.build_FMU(src, dest=d)).read_bytes()
+    return build_toy_fmu(tmp_path_factory.mktemp("fmu_store")).read_bytes()
 
 
 @pytest.fixture(scope="module")

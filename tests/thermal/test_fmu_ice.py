@@ -74,12 +74,16 @@ GOOD = {
 }
 
 
-@pytest.fixture(scope="module")
-def toy_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    d = tmp_path_factory.mktemp("fmu")
+def build_toy_fmu(d: Path) -> Path:
+    """The toy FMU (FMU_SOURCE) built with pythonfmu in the folder ``d``: its .fmu file."""
     src = d / "toy_engine.py"
     src.write_text(FMU_SOURCE)
-    return Path(pythonfmu_builder.FmuBuilder.build_FMU(src, dest=d))
+    return Path(pythonfmu_builder.FmuBuilder.build_FMU(src, dest=d)).resolve()
+
+
+@pytest.fixture(scope="module")
+def toy_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return build_toy_fmu(tmp_path_factory.mktemp("fmu"))
 
 
 def test_fmu_runs_nedc_and_fuel_matches_its_formula(toy_fmu: Path) -> None:

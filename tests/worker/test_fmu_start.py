@@ -16,9 +16,9 @@ from realtime_worker import contract as c  # noqa: E402
 from tests.helpers import start_args  # noqa: E402
 from tests.thermal.test_fmu_ice import (  # noqa: E402
     ETA,
-    FMU_SOURCE,
     GOOD,
     LHV_J_KG,
+    build_toy_fmu,
 )
 from tests.worker.conftest import Rig  # noqa: E402
 from tests.worker.test_run import DONE, check_recording, run_json  # noqa: E402
@@ -29,10 +29,7 @@ VEHICLE = "golf_gte_p2"  # the rig's bench limits include SOC: a hybrid (convent
 
 @pytest.fixture(scope="module")
 def toy_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    d = tmp_path_factory.mktemp("fmu_worker")
-    src = d / "toy_engine.py"
-    src.write_text(FMU_SOURCE)
-    return Path(pythonfmu_builder.FmuBuilder.build_FMU(src, dest=d)).resolve()
+    return build_toy_fmu(tmp_path_factory.mktemp("fmu_worker"))
 
 
 def _mapping(tmp: Path, doc: dict[str, object], name: str = "mapping.yaml") -> Path:
